@@ -151,7 +151,7 @@ def load_motion(path: str | os.PathLike) -> Motion:
 def resample_positions(positions: np.ndarray, src_fps: float, dst_fps: float) -> np.ndarray:
     """Linear resampling of (T, ..., 3) positions onto the dst grid (exact decimation for integer ratios)."""
     T = positions.shape[0]
-    if abs(src_fps - dst_fps) < 1e-6:
+    if abs(src_fps - dst_fps) <= 1e-3 * dst_fps:  # "0.0333333 s" frame times are 30 fps
         return positions.copy()
     duration = (T - 1) / src_fps
     n_out = int(np.floor(duration * dst_fps + 1e-6)) + 1

@@ -4,7 +4,8 @@ Retargeting is by joint positions: the source skeleton's global joint positions 
 the 22 SMPL joints (a joint the source lacks is a fixed blend of source joints), brought to
 metres and z up, resampled to the target rate, and then solved by our IK on a skeleton fitted to
 the subject (:func:`scenemi.ik.fit_skeleton`): the subject keeps its own bone lengths, so the
-joints both skeletons share stay where the source put them.
+joints both skeletons share stay where the source put them. Last, the motion is grounded: one
+vertical shift (``meta['floor_shift_m']``) puts the body surface's soles on z = 0.
 
 Known source skeletons (detected from the joint names):
 
@@ -73,7 +74,7 @@ def _required(mapping: dict) -> set[str]:
 
 def detect_bvh_skeleton(names: list[str], path=None) -> str:
     s = set(names)
-    if list(names) == list(JOINT_NAMES):
+    if s == set(JOINT_NAMES) and len(names) == NUM_JOINTS:
         return "smpl22"
     for kind in ("bandai", "cmu"):
         if _required(SOURCE_MAPS[kind]) <= s:
@@ -94,17 +95,49 @@ def map_to_smpl22(names: list[str], positions: np.ndarray, mapping: dict) -> np.
     return out
 
 
-def motion_from_positions(joints: np.ndarray, src_fps: float, fps: float = DEFAULT_FPS, **meta) -> Motion:
-    """World positions (T, 22, 3) at ``src_fps`` -> a Motion at ``fps`` (resample, fit skeleton, IK)."""
+# a foot is planted when its toe joint moves slower than this (m/s)
+PLANTED_SPEED = 0.3
+
+
+def floor_offset(motion: Motion, body=None) -> float:
+    """Height of the body's soles above z = 0 where the motion stands.
+
+    Mocap puts the lab floor at 0 but the subject wears shoes and its joints sit at the marker
+    model's places, so our (barefoot) body surface may float or sink by a few cm. The offset is the
+    median, over frames with a planted foot, of the lowest body-surface point; with no planted
+    foot (lying, jumping), the 5th percentile of the per-frame lowest point.
+    """
+    from .body import BodyModel
+    from .skeleton import FOOT_JOINTS
+
+    body = body or BodyModel.load()
+    low = np.asarray(body.pose(motion.local_rotmats, motion.transl, motion.skeleton))[..., 2].min(-1)
+    J = motion.joints
+    if len(J) > 1:
+        speed = np.linalg.norm(np.diff(J[:, list(FOOT_JOINTS), :2], axis=0), axis=-1).min(-1) * motion.fps
+        planted = np.r_[speed[:1], speed] < PLANTED_SPEED
+    else:
+        planted = np.ones(1, bool)
+    return float(np.median(low[planted]) if planted.any() else np.percentile(low, 5))
+
+
+def motion_from_positions(joints: np.ndarray, src_fps: float, fps: float = DEFAULT_FPS, ground: bool = True,
+                          **meta) -> Motion:
+    """World positions (T, 22, 3) at ``src_fps`` -> a Motion at ``fps``: resample, fit the
+    subject skeleton, IK, and (``ground``) shift vertically so the soles stand on z = 0."""
     if not np.isfinite(joints).all():
         raise InputError(meta.get("source"), "joint positions contain NaN or infinite values")
     joints = resample_positions(joints, src_fps, fps)
     skeleton = fit_skeleton(joints)
     local, transl = inverse_kinematics(joints, skeleton)
-    return Motion(local, transl, skeleton, fps=fps, meta=meta)
+    motion = Motion(local, transl, skeleton, fps=fps, meta=meta)
+    if ground:
+        dz = floor_offset(motion)
+        motion = Motion(local, transl - [0.0, 0.0, dz], skeleton, fps=fps, meta={**meta, "floor_shift_m": -dz})
+    return motion
 
 
-def import_bvh(path: str | os.PathLike, fps: float = DEFAULT_FPS) -> Motion:
+def import_bvh(path: str | os.PathLike, fps: float = DEFAULT_FPS, ground: bool = True) -> Motion:
     from .io.bvh import bvh_global, read_bvh
 
     bvh = read_bvh(path)
@@ -112,14 +145,19 @@ def import_bvh(path: str | os.PathLike, fps: float = DEFAULT_FPS) -> Motion:
     if kind == "smpl22":
         return _read_smpl22_bvh(bvh, path)
     pos, _ = bvh_global(bvh)
+    meta = {}
+    if kind == "cmu" and len(pos) > 1 and np.all(bvh.motion[0, 3:6] == 0.0):
+        # the cgspeed conversions open with a rest-pose frame that is not part of the take
+        pos = pos[1:]
+        meta["dropped_rest_frame"] = True
     pos = pos * BVH_UNITS[kind] @ Y_UP_TO_Z_UP.T
     joints = map_to_smpl22(bvh.names, pos, SOURCE_MAPS[kind])
-    return motion_from_positions(joints, bvh.fps, fps, source=Path(path).name, source_skeleton=kind,
-                                 source_fps=bvh.fps)
+    return motion_from_positions(joints, bvh.fps, fps, ground, source=Path(path).name, source_skeleton=kind,
+                                 source_fps=bvh.fps, **meta)
 
 
 def import_asf_amc(amc_path: str | os.PathLike, asf_path: str | os.PathLike, fps: float = DEFAULT_FPS,
-                   source_fps: float = 120.0) -> Motion:
+                   source_fps: float = 120.0, ground: bool = True) -> Motion:
     """AMC files do not store their rate; CMU and HDM05 record at 120 fps (HDM05 names end in _120)."""
     from .io.asf_amc import asf_amc_global, read_amc, read_asf
 
@@ -130,8 +168,8 @@ def import_asf_amc(amc_path: str | os.PathLike, asf_path: str | os.PathLike, fps
     if missing:
         raise InputError(asf_path, f"unknown skeleton: bones {sorted(missing)} are missing (need CMU/HDM05 names)")
     joints = map_to_smpl22(names, pos @ Y_UP_TO_Z_UP.T, _ASF)
-    return motion_from_positions(joints, source_fps, fps, source=Path(amc_path).name, source_skeleton="asf",
-                                 source_fps=source_fps)
+    return motion_from_positions(joints, source_fps, fps, ground, source=Path(amc_path).name,
+                                 source_skeleton="asf", source_fps=source_fps)
 
 
 # ---- our own SMPL-22 BVH -------------------------------------------------------------------
@@ -153,42 +191,53 @@ def export_bvh(path: str | os.PathLike, motion: Motion) -> None:
 
 
 def _read_smpl22_bvh(bvh, path) -> Motion:
-    """Rotations and offsets straight from the file (positions only for the root)."""
+    """Rotations and offsets straight from the file (BVH lists joints depth first: reorder)."""
     T = bvh.motion.shape[0]
     R = np.zeros((T, NUM_JOINTS, 3, 3))
+    offsets = np.zeros((NUM_JOINTS, 3))
+    file_parent = {n: (bvh.names[p] if p >= 0 else None) for n, p in zip(bvh.names, bvh.parents)}
     col = 0
     root = None
-    for j, chans in enumerate(bvh.channels):
+    for name, chans, off in zip(bvh.names, bvh.channels, bvh.offsets):
+        j = JOINT_NAMES.index(name)
+        want_parent = JOINT_NAMES[PARENTS[j]] if PARENTS[j] >= 0 else None
+        if file_parent[name] != want_parent:
+            raise InputError(path, f"joint {name} hangs under {file_parent[name]}, SMPL-22 puts it under {want_parent}")
         block = bvh.motion[:, col : col + len(chans)]
         col += len(chans)
-        pos_ch = [c for c in chans if c.lower().endswith("position")]
         rot_ch = [c for c in chans if c.lower().endswith("rotation")]
         if j == 0:
             root = np.stack([block[:, chans.index(f"{a}position")] for a in "XYZ"], -1)
+        elif len(rot_ch) != len(chans):
+            raise InputError(path, f"joint {name} has position channels; not a SMPL-22 export")
         order = "".join(c[0].upper() for c in rot_ch)
         angles = np.deg2rad(np.stack([block[:, chans.index(c)] for c in rot_ch], -1))
         R[:, j] = rot.euler_to_matrix(angles, order)
-        if pos_ch and j > 0:
-            raise InputError(path, f"joint {bvh.names[j]} has position channels; not a SMPL-22 export")
+        offsets[j] = off
     R[:, 0] = Y_UP_TO_Z_UP @ R[:, 0]
     transl = root @ Y_UP_TO_Z_UP.T
-    return Motion(R, transl, Skeleton(np.asarray(bvh.offsets)), fps=bvh.fps,
+    offsets[0] = 0.0
+    return Motion(R, transl, Skeleton(offsets), fps=bvh.fps,
                   meta={"source": Path(path).name, "source_skeleton": "smpl22"})
 
 
-def import_motion(path: str | os.PathLike, asf: str | os.PathLike | None = None, fps: float = DEFAULT_FPS) -> Motion:
-    """Any supported motion file by extension: .bvh, .amc (with ``asf``), .npz."""
+def import_motion(path: str | os.PathLike, asf: str | os.PathLike | None = None, fps: float = DEFAULT_FPS,
+                  ground: bool = True) -> Motion:
+    """Any supported motion file by extension: .bvh, .amc (with ``asf``), .npz.
+
+    Mocap imports are grounded (see :func:`floor_offset`) unless ``ground=False``; our own files
+    (.npz, SMPL-22 .bvh) are read as they are."""
     from .motion import load_motion
 
     ext = Path(path).suffix.lower()
     if not os.path.exists(path):
         raise InputError(path, "no such file")
     if ext == ".bvh":
-        return import_bvh(path, fps)
+        return import_bvh(path, fps, ground=ground)
     if ext == ".amc":
         if asf is None:
             raise InputError(path, "an .amc file needs its skeleton: pass --asf SKELETON.asf")
-        return import_asf_amc(path, asf, fps)
+        return import_asf_amc(path, asf, fps, ground=ground)
     if ext == ".npz":
         return load_motion(path)
     raise InputError(path, f"unknown motion format {ext!r}; supported: .bvh, .amc (+ .asf), .npz")
