@@ -1,0 +1,158 @@
+"""The workflow configuration: ONE schema, its defaults, and validation.
+
+The schema lives in ``workflows/schemas/config.schema.yaml`` (JSON Schema, also used by
+snakemake's ``validate()`` in the Snakefile). :class:`Config` documents every key in Python;
+a test keeps the two in step (same keys, same defaults).
+
+>>> cfg = load_config({"videos": "my_videos", "fps": 25})
+>>> cfg["results"], cfg["fps"], cfg["max_frames"]
+('results', 25, None)
+
+Stages take a plain ``dict``; they call :func:`load_config` with ``require_videos=False`` to
+fill in what the caller left out.
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping
+
+import jsonschema
+import yaml
+
+from scenemi.errors import InputError
+
+#: The JSON schema file (YAML), shared with the Snakefile.
+SCHEMA_PATH = Path(__file__).resolve().parents[1] / "workflows" / "schemas" / "config.schema.yaml"
+
+# Strings that mean "no value" for nullable keys. ``snakemake --config max_frames=null`` hands
+# the string "null" over (its parser does not resolve YAML null), so we accept these spellings.
+_NULL_STRINGS = {"null", "none", "~", ""}
+
+
+class ConfigError(InputError):
+    """A bad configuration value. The message names the key and says why it is wrong."""
+
+
+@dataclass(frozen=True)
+class Config:
+    """Every configuration key, with its default. ``load_config`` returns these as a dict."""
+
+    videos: str | None = None
+    """Folder of inputs, one per video: video files, image folders or PROX recording folders
+    (``<rec>/Color/``). Relative to the working directory. Required by the workflow; stages
+    called directly do not need it."""
+
+    results: str = "results"
+    """Folder for every artifact (``<results>/<video>/<stage>/...``, ``<results>/logs/``,
+    ``<results>/benchmarks/``)."""
+
+    fps: float = 30
+    """Target frame rate. Faster sources are brought down to it (nearest source frame for each
+    output time, never blended); a source within 1% keeps every frame; a slower source keeps
+    its own frames and timestamps (never duplicated)."""
+
+    max_frames: int | None = None
+    """Optional cap on the number of frames written per video (after rate conversion)."""
+
+    image_fps: float = 30
+    """Frame rate assumed for image folders whose names carry no timestamps (frame i at
+    i / image_fps s). PROX-style names give their own times."""
+
+    jpeg_quality: int = 95
+    """JPEG quality (1-100) of the extracted frames and of the preview sheet."""
+
+    resize_max: int | None = None
+    """Optional cap, in pixels, on the longest side of the extracted frames; None keeps the size."""
+
+
+_SCHEMA_CACHE: dict | None = None
+
+
+def schema() -> dict:
+    """The config JSON schema (parsed once)."""
+    global _SCHEMA_CACHE
+    if _SCHEMA_CACHE is None:
+        with open(SCHEMA_PATH) as f:
+            _SCHEMA_CACHE = yaml.safe_load(f)
+    return _SCHEMA_CACHE
+
+
+def default_config() -> dict:
+    """Every key that has a default, with that default (``videos`` has none)."""
+    return {f.name: f.default for f in dataclasses.fields(Config) if f.name != "videos"}
+
+
+def _read(source: Mapping | str | os.PathLike | None) -> tuple[dict, str | None]:
+    if source is None:
+        return {}, None
+    if isinstance(source, Mapping):
+        return dict(source), None
+    path = Path(source)
+    if not path.is_file():
+        raise ConfigError(path, "config file not found")
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except yaml.YAMLError as e:
+        raise ConfigError(path, f"not valid YAML: {e}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(path, f"the top level must be a mapping of keys to values, not {type(data).__name__}")
+    return data, os.fspath(path)
+
+
+def load_config(source: Mapping | str | os.PathLike | None = None, *, require_videos: bool = True) -> dict:
+    """Read (a dict or a YAML file), apply the defaults and validate against the schema.
+
+    Returns a new dict with every key. Raises :class:`ConfigError` naming the bad key and why
+    (unknown key, with a suggestion; wrong type; out of range; ``videos`` missing when
+    ``require_videos``).
+    """
+    data, where = _read(source)
+    sch = schema()
+    props = sch["properties"]
+
+    unknown = sorted(k for k in data if k not in props)
+    if unknown:
+        msgs = []
+        for k in unknown:
+            close = difflib.get_close_matches(str(k), list(props), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            msgs.append(f"unknown config key '{k}'{hint}")
+        raise ConfigError(where, "; ".join(msgs) + f". Known keys: {', '.join(props)}")
+
+    cfg = default_config()
+    cfg["videos"] = None
+    for k, v in data.items():
+        types = props[k].get("type")
+        nullable = isinstance(types, list) and "null" in types
+        if nullable and isinstance(v, str) and v.strip().lower() in _NULL_STRINGS:
+            v = None
+        cfg[k] = v
+
+    if cfg["videos"] is None:
+        if require_videos:
+            raise ConfigError(where, "config key 'videos' is required: the folder of videos to process "
+                                     "(e.g. --config videos=path/to/videos)")
+        check = {k: v for k, v in cfg.items() if k != "videos"}
+    else:
+        check = cfg
+    validator = jsonschema.Draft202012Validator({**sch, "required": []})
+    errors = sorted(validator.iter_errors(check), key=lambda e: list(e.absolute_path))
+    if errors:
+        msgs = []
+        for e in errors:
+            key = ".".join(str(p) for p in e.absolute_path) or "(top level)"
+            msgs.append(f"config key '{key}': {e.message}")
+        raise ConfigError(where, "; ".join(msgs))
+    return cfg
+
+
+def describe() -> dict[str, str]:
+    """``{key: description}`` from the schema (for --help texts and the README)."""
+    return {k: " ".join(v.get("description", "").split()) for k, v in schema()["properties"].items()}

@@ -1,0 +1,258 @@
+"""The ONE place that knows every artifact path of the DAG, and which inputs are videos.
+
+``Layout(results)`` gives each artifact's path for one video (``layout.video_json("clip")``)
+and, for Snakemake rules, the same path as a wildcard pattern
+(``layout.pattern("video_json")`` -> ``"results/{video}/frames/video.json"``). Stages and
+rules take their paths from here, so the layout is changed in one place only::
+
+    <results>/<video>/frames/000000.jpg ...   frames/video.json, frames/preview.jpg
+    <results>/<video>/segment/
+    <results>/<video>/camera/camera.json
+    <results>/<video>/depth/
+    <results>/<video>/hmr/motion_raw.npz
+    <results>/<video>/objects/
+    <results>/<video>/scene/
+    <results>/<video>/keyframes/keyframes.npz
+    <results>/<video>/refine/motion.npz
+    <results>/<video>/eval/metrics.json
+    <results>/logs/<stage>/<video>.log
+    <results>/benchmarks/<stage>/<video>.tsv
+
+:func:`discover_videos` lists the inputs of a ``videos`` folder under names that are safe
+wildcard values.
+"""
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+from scenemi.errors import InputError
+
+#: Video file extensions (lower case, no dot) that OpenCV's FFmpeg backend reads.
+VIDEO_EXTENSIONS = ("mp4", "avi", "mov", "mkv", "webm", "m4v", "mpg", "mpeg", "wmv")
+#: Image extensions of image-folder inputs.
+IMAGE_EXTENSIONS = ("jpg", "jpeg", "png")
+
+#: A video name: letters, digits, '.', '_', '-'; starts with a letter or digit. No '/'.
+VIDEO_NAME_REGEX = r"[A-Za-z0-9][A-Za-z0-9._-]*"
+_VIDEO_NAME_RE = re.compile(VIDEO_NAME_REGEX)
+#: The wildcard that ``pattern`` leaves in place of the video name.
+WILDCARD = "{video}"
+#: Names that would collide with the folders kept next to the videos under <results>/.
+RESERVED_NAMES = frozenset({"logs", "benchmarks", "report", "prox"})
+
+# name -> (stage folder, file or None for the folder itself)
+_ARTIFACTS: dict[str, tuple[str, str | None]] = {
+    "frames_dir": ("frames", None),
+    "video_json": ("frames", "video.json"),
+    "frames_preview": ("frames", "preview.jpg"),
+    "segment_dir": ("segment", None),
+    "camera_json": ("camera", "camera.json"),
+    "depth_dir": ("depth", None),
+    "motion_raw": ("hmr", "motion_raw.npz"),
+    "objects_dir": ("objects", None),
+    "scene_dir": ("scene", None),
+    "keyframes": ("keyframes", "keyframes.npz"),
+    "motion_refined": ("refine", "motion.npz"),
+    "metrics_json": ("eval", "metrics.json"),
+}
+
+
+def _check_name(video: str) -> str:
+    if video != WILDCARD and not _VIDEO_NAME_RE.fullmatch(video):
+        raise ValueError(f"not a valid video name: {video!r} (allowed: {VIDEO_NAME_REGEX})")
+    return video
+
+
+class Layout:
+    """Artifact paths under one results folder. Methods take the video name and return a Path.
+
+    Pass ``"{video}"`` as the name (or use :meth:`pattern`) to get the Snakemake pattern.
+    """
+
+    #: Names accepted by :meth:`pattern` (besides ``log`` and ``benchmark``).
+    ARTIFACTS = tuple(_ARTIFACTS)
+
+    def __init__(self, results: str | os.PathLike = "results"):
+        self.results = Path(results)
+
+    def __repr__(self) -> str:
+        return f"Layout({os.fspath(self.results)!r})"
+
+    def video_dir(self, video: str) -> Path:
+        """``<results>/<video>/``: every artifact of one video."""
+        return self.results / _check_name(video)
+
+    def _artifact(self, name: str, video: str) -> Path:
+        stage, file = _ARTIFACTS[name]
+        p = self.video_dir(video) / stage
+        return p / file if file else p
+
+    # -- frames -------------------------------------------------------------------------
+    def frames_dir(self, video: str) -> Path:
+        """``frames/``: 000000.jpg, 000001.jpg, ... + video.json + preview.jpg."""
+        return self._artifact("frames_dir", video)
+
+    def video_json(self, video: str) -> Path:
+        """``frames/video.json``: fps, n_frames, size, source, source_fps, frame_times, ..."""
+        return self._artifact("video_json", video)
+
+    def frames_preview(self, video: str) -> Path:
+        """``frames/preview.jpg``: a 4x2 contact sheet of evenly spaced frames."""
+        return self._artifact("frames_preview", video)
+
+    def frame(self, video: str, index: int) -> Path:
+        """One extracted frame, ``frames/000042.jpg``."""
+        return self.frames_dir(video) / frame_name(index)
+
+    # -- later stages (declared so they plug in) -----------------------------------------
+    def segment_dir(self, video: str) -> Path:
+        """``segment/``: person masks, background plate, objects.json, one mask per object."""
+        return self._artifact("segment_dir", video)
+
+    def camera_json(self, video: str) -> Path:
+        """``camera/camera.json``: K, size, static, cam2world, floor, camera_height, method."""
+        return self._artifact("camera_json", video)
+
+    def depth_dir(self, video: str) -> Path:
+        """``depth/``: depth.npz (metres) + depth.png."""
+        return self._artifact("depth_dir", video)
+
+    def motion_raw(self, video: str) -> Path:
+        """``hmr/motion_raw.npz``: raw motion from pose estimation, world frame."""
+        return self._artifact("motion_raw", video)
+
+    def objects_dir(self, video: str) -> Path:
+        """``objects/``: one mesh per object + objects.json."""
+        return self._artifact("objects_dir", video)
+
+    def scene_dir(self, video: str) -> Path:
+        """``scene/``: scene.glb, scene.ply, sdf.npz, preview.png."""
+        return self._artifact("scene_dir", video)
+
+    def keyframes(self, video: str) -> Path:
+        """``keyframes/keyframes.npz``."""
+        return self._artifact("keyframes", video)
+
+    def motion_refined(self, video: str) -> Path:
+        """``refine/motion.npz``: the SceneMI result."""
+        return self._artifact("motion_refined", video)
+
+    def metrics_json(self, video: str) -> Path:
+        """``eval/metrics.json``: {"raw": {...}, "refined": {...}}."""
+        return self._artifact("metrics_json", video)
+
+    # -- logs and benchmarks ------------------------------------------------------------
+    def log(self, stage: str, video: str) -> Path:
+        """``<results>/logs/<stage>/<video>.log``."""
+        return self.results / "logs" / _check_stage(stage) / f"{_check_name(video)}.log"
+
+    def benchmark(self, stage: str, video: str) -> Path:
+        """``<results>/benchmarks/<stage>/<video>.tsv``."""
+        return self.results / "benchmarks" / _check_stage(stage) / f"{_check_name(video)}.tsv"
+
+    # -- Snakemake patterns -------------------------------------------------------------
+    def pattern(self, name: str, stage: str | None = None) -> str:
+        """The path of artifact ``name`` with ``{video}`` left as a wildcard, as a string.
+
+        ``pattern("video_json")`` -> ``"<results>/{video}/frames/video.json"``;
+        ``pattern("log", stage="frames")`` -> ``"<results>/logs/frames/{video}.log"``.
+        """
+        if name in ("log", "benchmark"):
+            if stage is None:
+                raise ValueError(f"pattern({name!r}) needs stage=")
+            return os.fspath(getattr(self, name)(stage, WILDCARD))
+        if name not in _ARTIFACTS and name != "video_dir":
+            raise KeyError(f"unknown artifact {name!r}; known: {', '.join(('video_dir',) + self.ARTIFACTS)}")
+        return os.fspath(getattr(self, name)(WILDCARD))
+
+
+def _check_stage(stage: str) -> str:
+    if not re.fullmatch(r"[A-Za-z0-9_-]+", stage):
+        raise ValueError(f"not a valid stage name: {stage!r}")
+    return stage
+
+
+def frame_name(index: int) -> str:
+    """File name of frame ``index``: ``000042.jpg`` (6 digits, more when needed)."""
+    return f"{index:06d}.jpg"
+
+
+# ----------------------------------------------------------------------------------------
+# Discovering the videos of a folder
+# ----------------------------------------------------------------------------------------
+
+def _has_images(folder: Path) -> bool:
+    try:
+        return any(p.is_file() and p.suffix.lower().lstrip(".") in IMAGE_EXTENSIONS
+                   and not p.name.startswith(".") for p in folder.iterdir())
+    except OSError:
+        return False
+
+
+def sanitize_name(name: str) -> str:
+    """A safe wildcard value for ``name``: runs of other characters become ``_``."""
+    s = re.sub(r"[^A-Za-z0-9._-]+", "_", name)
+    s = re.sub(r"^[^A-Za-z0-9]+", "", s)  # must start with a letter or digit
+    s = s.rstrip("._-") or "video"
+    if s.lower() in RESERVED_NAMES:
+        s = f"{s}_video"
+    return s
+
+
+def discover_videos(videos_dir: str | os.PathLike) -> dict[str, Path]:
+    """``{name: path}`` for every input directly inside ``videos_dir``, sorted by name.
+
+    Inputs: video files (by extension, see ``VIDEO_EXTENSIONS``, any case); image folders
+    (a folder with .jpg/.jpeg/.png files directly inside; path = the folder); PROX-style
+    recording folders ``<rec>/Color/`` (name ``<rec>``, path = ``<rec>/Color``). Hidden
+    entries are skipped. Names are made safe wildcard values (:func:`sanitize_name`); when two
+    inputs would get the same name, the files among them get their extension appended
+    (``clip.mp4`` -> ``clip_mp4``), then a number. Raises :class:`InputError` when the folder
+    does not exist or holds nothing usable.
+    """
+    root = Path(videos_dir)
+    if not root.exists():
+        raise InputError(root, "videos folder does not exist")
+    if not root.is_dir():
+        raise InputError(root, "videos must be a folder of videos or image folders, not a file")
+
+    found: list[tuple[str, Path, bool]] = []  # (stem, path, is_file)
+    for entry in sorted(root.iterdir(), key=lambda p: p.name):
+        if entry.name.startswith("."):
+            continue
+        if entry.is_file() and entry.suffix.lower().lstrip(".") in VIDEO_EXTENSIONS:
+            found.append((entry.stem, entry, True))
+        elif entry.is_dir():
+            if _has_images(entry):
+                found.append((entry.name, entry, False))
+            elif (entry / "Color").is_dir() and _has_images(entry / "Color"):
+                found.append((entry.name, entry / "Color", False))
+
+    if not found:
+        hint = ""
+        if _has_images(root):
+            hint = " (it holds images directly: put each video's images in a sub-folder of their own)"
+        raise InputError(root, "holds no videos (" + ", ".join(VIDEO_EXTENSIONS)
+                         + ") and no image folders" + hint)
+
+    bases = [sanitize_name(stem) for stem, _, _ in found]
+    counts: dict[str, int] = {}
+    for b in bases:
+        counts[b.lower()] = counts.get(b.lower(), 0) + 1
+    names: list[str] = []
+    for (stem, path, is_file), base in zip(found, bases):
+        if counts[base.lower()] > 1 and is_file:
+            base = sanitize_name(f"{base}_{path.suffix.lstrip('.')}")
+        names.append(base)
+
+    result: dict[str, Path] = {}
+    taken: set[str] = set()
+    for name, (_, path, _) in zip(names, found):
+        unique, n = name, 2
+        while unique.lower() in taken:  # case-insensitive: results may live on such a file system
+            unique, n = f"{name}_{n}", n + 1
+        taken.add(unique.lower())
+        result[unique] = path
+    return dict(sorted(result.items()))

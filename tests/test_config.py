@@ -1,0 +1,87 @@
+"""pipeline.config: one schema, defaults, clear errors naming the key."""
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import yaml
+
+from pipeline.config import SCHEMA_PATH, Config, ConfigError, default_config, describe, load_config, schema
+
+
+def test_defaults_applied():
+    cfg = load_config({"videos": "vids"})
+    assert cfg == {"videos": "vids", "results": "results", "fps": 30, "max_frames": None,
+                   "image_fps": 30, "jpeg_quality": 95, "resize_max": None}
+    assert "videos" not in default_config()
+
+
+def test_user_values_kept_and_input_not_mutated():
+    src = {"videos": "v", "fps": 25, "max_frames": 10, "resize_max": 640}
+    cfg = load_config(src)
+    assert (cfg["fps"], cfg["max_frames"], cfg["resize_max"]) == (25, 10, 640)
+    assert src == {"videos": "v", "fps": 25, "max_frames": 10, "resize_max": 640}
+
+
+def test_yaml_file(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("videos: vids\nfps: 60\n")
+    assert load_config(p)["fps"] == 60
+    p.write_text("- a\n- b\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        load_config(p)
+    with pytest.raises(ConfigError, match="not found"):
+        load_config(tmp_path / "missing.yaml")
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("fps", "fast", ["'fps'", "not of type"]),
+    ("fps", 0, ["'fps'", "less than or equal"]),
+    ("jpeg_quality", 101, ["'jpeg_quality'", "maximum"]),
+    ("jpeg_quality", 9.5, ["'jpeg_quality'", "integer"]),
+    ("max_frames", 0, ["'max_frames'", "minimum"]),
+    ("resize_max", True, ["'resize_max'"]),
+    ("results", "", ["'results'"]),
+])
+def test_bad_value_names_the_key(key, value, words):
+    with pytest.raises(ConfigError) as e:
+        load_config({"videos": "v", key: value})
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_unknown_key_suggests():
+    with pytest.raises(ConfigError, match=r"unknown config key 'fsp' \(did you mean 'fps'\?\)"):
+        load_config({"videos": "v", "fsp": 30})
+
+
+def test_videos_required_for_the_workflow_only():
+    with pytest.raises(ConfigError, match="'videos' is required"):
+        load_config({})
+    assert load_config({"fps": 10}, require_videos=False)["fps"] == 10
+
+
+def test_null_strings_from_the_command_line():
+    # `snakemake --config max_frames=null` hands over the string "null"
+    cfg = load_config({"videos": "v", "max_frames": "null", "resize_max": "None"})
+    assert cfg["max_frames"] is None and cfg["resize_max"] is None
+    with pytest.raises(ConfigError, match="'fps'"):
+        load_config({"videos": "v", "fps": "null"})  # not nullable
+
+
+def test_schema_and_dataclass_agree():
+    props = schema()["properties"]
+    fields = {f.name: f.default for f in dataclasses.fields(Config)}
+    assert set(props) == set(fields)
+    for k, sub in props.items():
+        assert sub.get("description"), k
+        if k != "videos":
+            assert sub["default"] == fields[k], k
+    assert set(describe()) == set(props)
+    assert schema()["$schema"].endswith("2020-12/schema")  # snakemake's validate() needs $schema
+
+
+def test_shipped_config_file_is_valid():
+    shipped = SCHEMA_PATH.parents[1] / "config" / "config.yaml"
+    data = yaml.safe_load(shipped.read_text())
+    assert load_config(data) == {**default_config(), "videos": data["videos"]}
