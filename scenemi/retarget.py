@@ -16,6 +16,7 @@ Known source skeletons (detected from the joint names):
 """
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -97,6 +98,7 @@ def map_to_smpl22(names: list[str], positions: np.ndarray, mapping: dict) -> np.
 
 # a foot is planted when its toe joint moves slower than this (m/s)
 PLANTED_SPEED = 0.3
+MAX_GROUND_FRAMES = 256
 
 
 def floor_offset(motion: Motion, body=None) -> float:
@@ -107,18 +109,27 @@ def floor_offset(motion: Motion, body=None) -> float:
     median, over frames with a planted foot, of the lowest body-surface point; with no planted
     foot (lying, jumping), the 5th percentile of the per-frame lowest point.
     """
-    from .body import BodyModel
     from .skeleton import FOOT_JOINTS
 
-    body = body or BodyModel.load()
-    low = np.asarray(body.pose(motion.local_rotmats, motion.transl, motion.skeleton))[..., 2].min(-1)
     J = motion.joints
     if len(J) > 1:
         speed = np.linalg.norm(np.diff(J[:, list(FOOT_JOINTS), :2], axis=0), axis=-1).min(-1) * motion.fps
         planted = np.r_[speed[:1], speed] < PLANTED_SPEED
     else:
         planted = np.ones(1, bool)
-    return float(np.median(low[planted]) if planted.any() else np.percentile(low, 5))
+    frames = np.flatnonzero(planted) if planted.any() else np.arange(len(J))
+    # a robust statistic needs no more than a few hundred frames: pose an even subset
+    frames = frames[np.linspace(0, len(frames) - 1, min(len(frames), MAX_GROUND_FRAMES)).astype(int)]
+    body = body or _default_body()
+    low = np.asarray(body.pose(motion.local_rotmats[frames], motion.transl[frames], motion.skeleton))[..., 2].min(-1)
+    return float(np.median(low) if planted.any() else np.percentile(low, 5))
+
+
+@functools.lru_cache(maxsize=1)
+def _default_body():
+    from .body import BodyModel
+
+    return BodyModel.load()
 
 
 def motion_from_positions(joints: np.ndarray, src_fps: float, fps: float = DEFAULT_FPS, ground: bool = True,
