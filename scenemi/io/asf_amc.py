@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from scenemi.errors import InputError
+from scenemi.io import read_text
 from scenemi.rotations import euler_to_matrix
 
 __all__ = ["ASF", "AMC", "read_asf", "read_amc", "asf_amc_global", "INCH"]
@@ -86,16 +87,8 @@ class AMC:
 
 
 def _read_lines(path: Path) -> list[str]:
-    if not path.exists():
-        raise InputError(path, "file not found")
-    if path.is_dir():
-        raise InputError(path, "is a folder, not a file")
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise InputError(path, f"cannot read file ({e.strerror or e})") from e
     # latin-1 comments (HDM05 has 'für' in a comment); names are ASCII
-    return data.decode("utf-8", errors="replace").lstrip("\ufeff").splitlines()
+    return read_text(path).splitlines()
 
 
 def _floats(path, toks, lineno: int, what: str, n: int | None = None) -> list[float]:

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from scenemi.errors import InputError
+from scenemi.io import read_text
 from scenemi.io.atomic import write_text
 from scenemi.rotations import euler_to_matrix, matrix_to_euler
 
@@ -68,19 +69,6 @@ class BVH:
 
 
 # ---------------------------------------------------------------- reading
-
-
-def _read_text(path: Path) -> str:
-    if not path.exists():
-        raise InputError(path, "file not found")
-    if path.is_dir():
-        raise InputError(path, "is a folder, not a file")
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise InputError(path, f"cannot read file ({e.strerror or e})") from e
-    text = data.decode("utf-8", errors="replace")
-    return text.lstrip("\ufeff")
 
 
 def _parse_float(path, tok: str, lineno: int, what: str) -> float:
@@ -248,7 +236,7 @@ def _header_value(path, lines, idx: int, label: str) -> str:
 def read_bvh(path: str | os.PathLike) -> BVH:
     """Parse a BVH file; every problem raises :class:`InputError` naming the file."""
     path = Path(path)
-    text = _read_text(path)
+    text = read_text(path)
     lines = text.splitlines()
     motion_idx = None
     for k, ln in enumerate(lines):
