@@ -67,6 +67,23 @@ class Config:
 
     resize_max: int | None = None
     """Optional cap, in pixels, on the longest side of the extracted frames; None keeps the size."""
+    intrinsics: dict | None = None
+    """Known pinhole intrinsics ``{fx, fy, cx, cy}`` in pixels of the source video; the first
+    choice when set. None: the calibration file, then vanishing points, then the FOV prior."""
+    calibration_file: str | None = None
+    """A calibration JSON to read the intrinsics from (PROX ``calibration/Color.json``: its
+    ``camera_mtx``). None: look for one next to the video (``<video dir>/calibration/Color.json``
+    or ``<video stem>.calibration.json``). A file named here that does not exist is an error."""
+    fov_prior_deg: float = 60.0
+    """Horizontal field of view (degrees) assumed when nothing better is known."""
+    static_camera: bool | str = "auto"
+    """``auto`` decides static vs moving from the background motion; true/false forces it."""
+    pose_model_complexity: int = 1
+    """BlazePose landmark model: 0 lite, 1 full, 2 heavy (the heavy model must be installed)."""
+    min_pose_confidence: float = 0.5
+    """Detection/tracking confidence below which a frame has no person (marked invalid)."""
+    mask_threshold: float = 0.5
+    """Person-mask probability above which a pixel is the person."""
 
 
 _SCHEMA_CACHE: dict | None = None

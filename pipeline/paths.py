@@ -48,9 +48,19 @@ _ARTIFACTS: dict[str, tuple[str, str | None]] = {
     "video_json": ("frames", "video.json"),
     "frames_preview": ("frames", "preview.jpg"),
     "segment_dir": ("segment", None),
+    "segment_json": ("segment", "segment.json"),
+    "person_masks_dir": ("segment", "person"),
+    "background": ("segment", "background.jpg"),
+    "segment_overlay": ("segment", "overlay.jpg"),
+    "intrinsics_json": ("camera", "intrinsics.json"),
     "camera_json": ("camera", "camera.json"),
+    "floor_plot": ("camera", "floor_fit.png"),
     "depth_dir": ("depth", None),
+    "landmarks": ("hmr", "landmarks.npz"),
+    "motion_cam": ("hmr", "motion_cam.npz"),
     "motion_raw": ("hmr", "motion_raw.npz"),
+    "motion_raw_bvh": ("hmr", "motion_raw.bvh"),
+    "hmr_overlay": ("hmr", "overlay.mp4"),
     "objects_dir": ("objects", None),
     "scene_dir": ("scene", None),
     "keyframes": ("keyframes", "keyframes.npz"),
@@ -111,6 +121,30 @@ class Layout:
         """``segment/``: person masks, background plate, objects.json, one mask per object."""
         return self._artifact("segment_dir", video)
 
+    def segment_json(self, video: str) -> Path:
+        """``segment/segment.json``: per-frame person area, what made the masks, the plate's method."""
+        return self._artifact("segment_json", video)
+
+    def person_masks_dir(self, video: str) -> Path:
+        """``segment/person/``: one 8-bit PNG person mask per frame (255 = person), frame names."""
+        return self._artifact("person_masks_dir", video)
+
+    def background(self, video: str) -> Path:
+        """``segment/background.jpg``: the background plate (static camera)."""
+        return self._artifact("background", video)
+
+    def segment_overlay(self, video: str) -> Path:
+        """``segment/overlay.jpg``: masks over frames, a contact sheet."""
+        return self._artifact("segment_overlay", video)
+
+    def intrinsics_json(self, video: str) -> Path:
+        """``camera/intrinsics.json``: K, width, height, fov_deg, method, source."""
+        return self._artifact("intrinsics_json", video)
+
+    def floor_plot(self, video: str) -> Path:
+        """``camera/floor_fit.png``: the floor fit (contact points, inliers, plane)."""
+        return self._artifact("floor_plot", video)
+
     def camera_json(self, video: str) -> Path:
         """``camera/camera.json``: K, size, static, cam2world, floor, camera_height, method."""
         return self._artifact("camera_json", video)
@@ -119,9 +153,25 @@ class Layout:
         """``depth/``: depth.npz (metres) + depth.png."""
         return self._artifact("depth_dir", video)
 
+    def landmarks(self, video: str) -> Path:
+        """``hmr/landmarks.npz``: BlazePose 2D/3D landmarks per frame, SMPL-22 joints (camera frame)."""
+        return self._artifact("landmarks", video)
+
+    def motion_cam(self, video: str) -> Path:
+        """``hmr/motion_cam.npz``: the raw motion in the camera frame (motion file format)."""
+        return self._artifact("motion_cam", video)
+
     def motion_raw(self, video: str) -> Path:
         """``hmr/motion_raw.npz``: raw motion from pose estimation, world frame."""
         return self._artifact("motion_raw", video)
+
+    def motion_raw_bvh(self, video: str) -> Path:
+        """``hmr/motion_raw.bvh``: the same as SMPL-22 BVH."""
+        return self._artifact("motion_raw_bvh", video)
+
+    def hmr_overlay(self, video: str) -> Path:
+        """``hmr/overlay.mp4``: the fitted skeleton projected on the video."""
+        return self._artifact("hmr_overlay", video)
 
     def objects_dir(self, video: str) -> Path:
         """``objects/``: one mesh per object + objects.json."""

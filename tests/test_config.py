@@ -12,7 +12,9 @@ from pipeline.config import SCHEMA_PATH, Config, ConfigError, default_config, de
 def test_defaults_applied():
     cfg = load_config({"videos": "vids"})
     assert cfg == {"videos": "vids", "results": "results", "fps": 30, "max_frames": None,
-                   "image_fps": 30, "jpeg_quality": 95, "resize_max": None}
+                   "image_fps": 30, "jpeg_quality": 95, "resize_max": None, "intrinsics": None,
+                   "calibration_file": None, "fov_prior_deg": 60.0, "static_camera": "auto",
+                   "pose_model_complexity": 1, "min_pose_confidence": 0.5, "mask_threshold": 0.5}
     assert "videos" not in default_config()
 
 

@@ -61,3 +61,52 @@ properties:
     description: >-
       Optional cap, in pixels, on the longest side of the extracted frames (downscaled with
       area interpolation, aspect ratio kept); null keeps the source size.
+  intrinsics:
+    type: ["object", "null"]
+    default: null
+    additionalProperties: false
+    required: [fx, fy, cx, cy]
+    properties:
+      fx: {type: number, exclusiveMinimum: 0}
+      fy: {type: number, exclusiveMinimum: 0}
+      cx: {type: number}
+      cy: {type: number}
+    description: >-
+      Known pinhole intrinsics {fx, fy, cx, cy} in pixels of the source video; the first choice
+      when set. null: the calibration file, then vanishing points, then the FOV prior.
+  calibration_file:
+    type: [string, "null"]
+    default: null
+    description: >-
+      A calibration JSON to read the intrinsics from (PROX calibration/Color.json: camera_mtx).
+      null: look for one next to the video (<video dir>/calibration/Color.json or
+      <video stem>.calibration.json). A file named here that does not exist is an error.
+  fov_prior_deg:
+    type: number
+    exclusiveMinimum: 5
+    exclusiveMaximum: 170
+    default: 60
+    description: Horizontal field of view (degrees) assumed when nothing better is known.
+  static_camera:
+    anyOf:
+      - type: boolean
+      - enum: [auto]
+    default: auto
+    description: auto decides static vs moving camera from the background motion; true/false forces it.
+  pose_model_complexity:
+    type: integer
+    enum: [0, 1, 2]
+    default: 1
+    description: BlazePose landmark model, 0 lite, 1 full, 2 heavy (the heavy model must be installed).
+  min_pose_confidence:
+    type: number
+    minimum: 0
+    maximum: 1
+    default: 0.5
+    description: Detection/tracking confidence below which a frame has no person (marked invalid).
+  mask_threshold:
+    type: number
+    minimum: 0
+    maximum: 1
+    default: 0.5
+    description: Person-mask probability above which a pixel is the person.
