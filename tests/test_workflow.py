@@ -108,7 +108,7 @@ def test_workflow_end_to_end(tmp_path):
     lay = Layout(res)
 
     t0 = time.time()
-    p = snakemake(tmp_path)
+    p = snakemake(tmp_path, "all_frames")  # these clips hold no person: only the frames stage
     first = time.time() - t0
     out = p.stdout + p.stderr
     assert p.returncode != 0, out  # one video failed ...
@@ -126,7 +126,7 @@ def test_workflow_end_to_end(tmp_path):
     assert not any(n.startswith(".") for n in os.listdir(res / "walk"))  # no temporary folders
 
     (videos / "broken.mp4").unlink()  # the user removes the bad file: nothing left to do
-    p = snakemake(tmp_path)
+    p = snakemake(tmp_path, "all_frames")
     assert p.returncode == 0, p.stdout + p.stderr
     assert "Nothing to be done" in p.stdout + p.stderr
     assert not (REPO / ".snakemake").exists() or (REPO / ".snakemake").stat().st_mtime < t0
