@@ -2,6 +2,7 @@
 
     scenemi convert IN OUT [--asf SKELETON.asf] [--fps 30]
     scenemi metrics MOTION [--scene MESH] [--reference MOTION] [--keyframes N]
+    scenemi run VIDEOS [--results DIR] [--cores N] [--target RULE] [-- SNAKEMAKE ARGS...]
 
 Bad input ends with one line naming the file and the problem, and exit status 2.
 """
@@ -52,6 +53,25 @@ def _metrics(args) -> dict:
                            vertices=vertices, scene=scene, valid=motion.valid)
 
 
+def _run(args) -> dict:
+    """The workflow on a folder of videos: snakemake with --keep-going (one bad video does not
+    stop the others); extra arguments after ``--`` go to snakemake as they are."""
+    import os
+    import subprocess
+    from pathlib import Path
+
+    snakefile = Path(__file__).resolve().parents[1] / "workflows" / "Snakefile"
+    if not snakefile.is_file():
+        raise InputError(snakefile, "the workflow is not installed next to the package (use a source checkout)")
+    if not os.path.isdir(args.videos):
+        raise InputError(args.videos, "no such folder of videos")
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(snakefile), "--cores", str(args.cores), "--keep-going",
+           *([args.target] if args.target else []), *args.snakemake_args,
+           "--config", f"videos={args.videos}", f"results={args.results}"]
+    code = subprocess.call(cmd)
+    return {"returncode": code, "results": args.results, "command": cmd[2:]}
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="scenemi", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -70,11 +90,22 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--keyframes", type=int, help="keyframe interval N (frames 0, N, 2N, ... and the last) for mpje_key")
     m.add_argument("--asf", help="ASF skeleton when the inputs are .amc")
     m.set_defaults(func=_metrics)
+
+    r = sub.add_parser("run", help="run the workflow on a folder of videos")
+    r.add_argument("videos")
+    r.add_argument("--results", default="results")
+    r.add_argument("--cores", type=int, default=2)
+    r.add_argument("--target", help="a rule to stop at, e.g. all_frames (default: everything)")
+    r.set_defaults(func=_run)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    extra = argv[argv.index("--") + 1:] if "--" in argv else []  # `scenemi run ... -- <snakemake args>`
+    argv = argv[: argv.index("--")] if "--" in argv else argv
     args = build_parser().parse_args(argv)
+    args.snakemake_args = extra
     try:
         out = args.func(args)
     except InputError as e:
@@ -82,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     json.dump(out, sys.stdout, indent=2)
     sys.stdout.write("\n")
-    return 0
+    return int(out.get("returncode", 0)) if args.command == "run" else 0
 
 
 if __name__ == "__main__":

@@ -67,3 +67,8 @@ def test_console_script_is_installed():
     exe = Path(sys.executable).parent / "scenemi"
     r = subprocess.run([str(exe), "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "convert" in r.stdout and "metrics" in r.stdout
+
+
+def test_run_needs_a_folder(tmp_path, capsys):
+    code, _, err = run_cli(["run", tmp_path / "nope"], capsys)
+    assert code == 2 and "no such folder of videos" in err
