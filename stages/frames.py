@@ -47,9 +47,6 @@ import logging
 import math
 import os
 import re
-import shutil
-import tempfile
-import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -62,7 +59,7 @@ from pipeline.logging import get_logger, progress
 from pipeline.paths import IMAGE_EXTENSIONS, frame_name
 from scenemi import __version__
 from scenemi.errors import InputError
-from scenemi.io.atomic import write_json
+from scenemi.io.atomic import discard_dir, publish_dir, temp_dir_for, write_json
 
 PRODUCER = "stages.frames"
 #: Relative tolerance within which a source counts as "at the target rate".
@@ -351,27 +348,6 @@ def _preview(folder: Path, times: list[float], width: int, height: int, quality:
     _imwrite(folder / "preview.jpg", sheet, quality)
 
 
-def _publish(tmp: Path, out_dir: Path) -> None:
-    """Rename ``tmp`` onto ``out_dir``, replacing an old one only now."""
-    if out_dir.exists() or out_dir.is_symlink():
-        old = out_dir.with_name(f".{out_dir.name}.old-{uuid.uuid4().hex[:8]}")
-        os.replace(out_dir, old)
-        os.replace(tmp, out_dir)
-        if old.is_dir() and not old.is_symlink():
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            old.unlink()
-    else:
-        os.replace(tmp, out_dir)
-
-
-def _remove_if_empty(d: Path) -> None:
-    try:
-        d.rmdir()  # only succeeds on an empty folder (e.g. one the workflow engine pre-created)
-    except OSError:
-        pass
-
-
 def run(source: str | os.PathLike, out_dir: str | os.PathLike, cfg: dict | None = None,
         log: logging.Logger | None = None) -> dict:
     """Extract the frames of ``source`` (video file or image folder) into ``out_dir``.
@@ -393,8 +369,7 @@ def run(source: str | os.PathLike, out_dir: str | os.PathLike, cfg: dict | None 
              rule, target, fps_out)
 
     try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+        tmp = temp_dir_for(out_dir)
     except BaseException:
         src.close()
         raise
@@ -467,10 +442,9 @@ def run(source: str | os.PathLike, out_dir: str | os.PathLike, cfg: dict | None 
         }
         write_json(tmp / "video.json", record)
         _preview(tmp, times, out_size[0], out_size[1], quality)
-        _publish(tmp, out_dir)
+        publish_dir(tmp, out_dir)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        _remove_if_empty(out_dir)
+        discard_dir(tmp, out_dir)
         raise
     log.info("%s: wrote %d frames (%dx%d, %g fps, %d source frames read) to %s", source, len(times),
              out_size[0], out_size[1], fps_out, n_read, out_dir)

@@ -8,7 +8,9 @@ import contextlib
 import io
 import json
 import os
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 from typing import Iterator
 
@@ -62,3 +64,38 @@ def write_npz(path: str | os.PathLike, meta: dict | None = None, **arrays) -> No
     np.savez_compressed(buf, **arrays)
     with atomic_path(path) as tmp:
         tmp.write_bytes(buf.getvalue())
+
+
+# ---- folders: write everything into a hidden sibling, then rename it into place ---------------
+
+def temp_dir_for(out_dir: str | os.PathLike) -> Path:
+    """A new hidden temporary folder beside ``out_dir`` (same file system, so the rename is atomic)."""
+    out_dir = Path(out_dir)
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.tmp-", dir=out_dir.parent))
+
+
+def publish_dir(tmp: str | os.PathLike, out_dir: str | os.PathLike) -> None:
+    """Rename ``tmp`` onto ``out_dir``; an old ``out_dir`` is replaced only now."""
+    tmp, out_dir = Path(tmp), Path(out_dir)
+    os.chmod(tmp, 0o777 & ~_UMASK)  # mkdtemp makes owner-only folders
+    if out_dir.exists() or out_dir.is_symlink():
+        old = out_dir.with_name(f".{out_dir.name}.old-{uuid.uuid4().hex[:8]}")
+        os.replace(out_dir, old)
+        os.replace(tmp, out_dir)
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            old.unlink()
+    else:
+        os.replace(tmp, out_dir)
+
+
+def discard_dir(tmp: str | os.PathLike, out_dir: str | os.PathLike) -> None:
+    """After a failure: remove ``tmp``, and ``out_dir`` too if it is empty (the workflow engine
+    creates output folders before a job runs)."""
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        Path(out_dir).rmdir()  # only succeeds on an empty folder
+    except OSError:
+        pass
