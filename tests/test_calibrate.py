@@ -565,3 +565,19 @@ def test_moving_camera_poses_from_sfm_at_the_person_scale(tmp_path):
         ang = np.degrees(np.arccos(np.clip((np.trace(R_rel_true.T @ R_rel) - 1) / 2, -1, 1)))
         assert ang < 0.5
     assert rec["motion_stats"]["sfm"]["n_registered"] == T
+
+
+def test_fit_floor_two_feet_stance_takes_the_up_hint():
+    # a person standing still: contacts at two feet 20 cm apart, their depths jittered (monocular
+    # PnP) so the "line" through them is skewed; the plane must take the hint's normal
+    rng = np.random.default_rng(3)
+    up = np.array([0.0, -np.cos(0.3), -np.sin(0.3)])  # camera pitched down
+    base = np.array([0.0, 1.2, 3.5])
+    base = base - (base @ up + 1.3) * up  # on the plane up . X + 1.3 = 0
+    side = np.cross(up, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    pts = np.concatenate([base + s * 0.1 * side + rng.normal(scale=0.005, size=(15, 3)) for s in (-1, 1)])
+    pts += np.outer(rng.normal(scale=0.08, size=len(pts)), np.array([0.0, 0.0, 1.0]))  # depth noise
+    fit = geo.fit_floor(pts, up_hint=up)
+    assert fit["normal_from"] == "up_hint" and fit["degenerate"] in ("short_line", "blob", "line_along_ray")
+    assert geo.angle_deg(fit["normal"], up) < 1e-6

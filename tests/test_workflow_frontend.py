@@ -1,0 +1,60 @@
+"""The whole front end (frames -> segment -> intrinsics -> hmr -> calibrate -> raw_motion) through
+Snakemake, on the shipped sample (rendered from our body and CMU motion, with its true camera) and
+on a video with no person in it, which must fail alone."""
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.paths import Layout
+from scenemi.motion import load_motion
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "samples" / "videos" / "cmu_stand.mp4"
+TRUTH = json.loads((REPO / "samples" / "ground_truth" / "cmu_stand.camera.json").read_text())
+
+
+def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
+    videos = tmp_path / "videos"
+    videos.mkdir()
+    shutil.copy(SAMPLE, videos / SAMPLE.name)
+    rng = np.random.default_rng(0)
+    w = cv2.VideoWriter(str(videos / "empty_room.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30, (320, 240))
+    room = cv2.GaussianBlur(rng.integers(0, 255, (240, 320, 3), dtype=np.uint8), (0, 0), 3)
+    for _ in range(8):
+        w.write(room)
+    w.release()
+
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(REPO / "workflows" / "Snakefile"), "--cores", "2",
+           "--keep-going", "--directory", str(tmp_path),
+           "--config", f"videos={videos}", f"results={tmp_path / 'results'}"]
+    p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
+    out = p.stdout + p.stderr
+    assert p.returncode != 0, out  # the empty room failed ...
+    lay = Layout(tmp_path / "results")
+    assert "no person found" in lay.log("hmr", "empty_room").read_text()
+    assert not lay.motion_raw("empty_room").exists() and not lay.landmarks("empty_room").exists()
+
+    v = "cmu_stand"  # ... and the sample went through
+    for name in ("motion_raw", "motion_raw_bvh", "hmr_overlay", "camera_json", "floor_plot", "intrinsics_json",
+                 "segment_json", "background"):
+        assert getattr(lay, name)(v).is_file(), name
+    m = load_motion(lay.motion_raw(v))
+    assert m.meta["frame"] == "world" and len(m) == 30 and m.valid.mean() >= 0.95
+    assert 1.45 < m.skeleton.height() < 1.8
+    cam = json.loads(lay.camera_json(v).read_text())
+    assert cam["static"] is True
+    assert abs(cam["camera_height"] - TRUTH["camera_height"]) < 0.15
+    K = np.array(cam["K"])
+    assert abs(K[0, 0] / TRUTH["K"][0][0] - 1) < 0.05  # vanishing points on the checkerboard room
+    # standing on the fitted floor: the lowest foot joint within 5 cm of z = 0
+    J = m.joints[m.valid]
+    assert abs(np.median(J[:, [7, 8, 10, 11], 2].min(-1))) < 0.05
+    lm = np.load(lay.landmarks(v))
+    assert np.nanmedian(lm["reproj_err_px"]) < 15
