@@ -3,6 +3,7 @@
     scenemi convert IN OUT [--asf SKELETON.asf] [--fps 30]
     scenemi metrics MOTION [--scene MESH] [--reference MOTION] [--keyframes N]
     scenemi run VIDEOS [--results DIR] [--cores N] [--target RULE] [-- SNAKEMAKE ARGS...]
+    scenemi train ... / scenemi sample ...   (the SceneMI model: scenemi/cli_model.py)
 
 Bad input ends with one line naming the file and the problem, and exit status 2.
 """
@@ -97,6 +98,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--cores", type=int, default=2)
     r.add_argument("--target", help="a rule to stop at, e.g. all_frames (default: everything)")
     r.set_defaults(func=_run)
+
+    from scenemi.cli_model import add_sample_parser, add_train_parser
+
+    add_train_parser(sub)
+    add_sample_parser(sub)
     return p
 
 

@@ -1,0 +1,204 @@
+"""``scenemi train`` and ``scenemi sample``: the command-line side of the SceneMI model.
+
+    scenemi train MOTION_OR_DIR ... --out DIR [--config cpu|paper|tiny] [--scene SCENE]
+                  [--manifest PAIRS.json] [--steps N] [--batch-size B] [--lr LR] [--resume CKPT]
+                  [--device auto|cpu|cuda] [--stride 30] [--seed 0] [--workers 0] [--no-progress]
+    scenemi sample --keyframes K --model CKPT --out OUT [--scene SCENE] [--keys 0,15,30 | --every 15]
+                   [--length L] [--steps 100] [--guidance 2.5] [--t-star 20] [--eta E] [--seed 0]
+                   [--device auto|cpu|cuda]
+
+Wire them into the main parser with :func:`add_train_parser` / :func:`add_sample_parser`; each
+handler returns a JSON-able dict and raises :class:`~scenemi.errors.InputError` on bad input.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from .errors import InputError
+
+MOTION_EXTENSIONS = (".npz", ".bvh")
+
+
+def _motion_files(items) -> list[Path]:
+    files: list[Path] = []
+    for it in items:
+        p = Path(it)
+        if p.is_dir():
+            found = sorted(f for f in p.rglob("*") if f.suffix.lower() in MOTION_EXTENSIONS)
+            if not found:
+                raise InputError(p, f"folder holds no motion files ({', '.join(MOTION_EXTENSIONS)})")
+            files += found
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise InputError(p, "no such file or folder")
+    return files
+
+
+def _load_pairs(args):
+    """(motions, scenes) from positional motions (+ --scene) and/or a manifest."""
+    from .retarget import import_motion
+    from .scene import load_scene
+
+    motions, scenes = [], []
+    shared = load_scene(args.scene) if args.scene else None
+    for f in _motion_files(args.motions):
+        motions.append(import_motion(f))
+        scenes.append(shared)
+    if args.manifest:
+        mp = Path(args.manifest)
+        try:
+            pairs = json.loads(mp.read_text())
+        except FileNotFoundError:
+            raise InputError(mp, "manifest not found") from None
+        except ValueError as e:
+            raise InputError(mp, f"not JSON ({e})") from None
+        if not isinstance(pairs, list) or not all(isinstance(p, dict) and "motion" in p for p in pairs):
+            raise InputError(mp, 'manifest must be a list of {"motion": path, "scene": path or null}')
+        cache: dict[str, object] = {}
+        for p in pairs:
+            motions.append(import_motion(mp.parent / p["motion"]))
+            s = p.get("scene")
+            if s and s not in cache:
+                cache[s] = load_scene(mp.parent / s)
+            scenes.append(cache[s] if s else None)
+    if args.synthetic:
+        from .synthetic import synthetic_motion
+
+        for i in range(args.synthetic):
+            motions.append(synthetic_motion(300, seed=(args.seed or 0) + i))
+            scenes.append(shared)
+    if not motions:
+        raise InputError(None, "no training motions: give motion files/folders, --manifest or --synthetic N")
+    return motions, scenes
+
+
+def _train(args) -> dict:
+    from .checkpoint import load_checkpoint
+    from .nn import CONFIGS
+    from .train import TRAIN_PRESETS, MotionWindowDataset, TrainConfig, train
+
+    motions, scenes = _load_pairs(args)
+    if args.resume and not args.config:          # continue with the checkpoint's own configurations
+        ck = load_checkpoint(args.resume)
+        model_cfg, window, preset = None, ck["model_config_obj"].window, ck["model_config_obj"].name
+        try:
+            base = TrainConfig(**ck["train_config"]) if ck.get("train_config") else TRAIN_PRESETS["cpu"]
+        except (TypeError, ValueError) as e:
+            raise InputError(args.resume, f"checkpoint training configuration does not match this code ({e})") from None
+    else:
+        preset = args.config or "cpu"
+        if preset not in CONFIGS:
+            raise InputError(None, f"unknown --config {preset!r}; known: {sorted(CONFIGS)}")
+        model_cfg, window = CONFIGS[preset], CONFIGS[preset].window
+        base = TRAIN_PRESETS.get(preset, TRAIN_PRESETS["cpu"])
+    tcfg = base.replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                        log_every=args.log_every, save_every=args.save_every, num_workers=args.workers)
+    ds = MotionWindowDataset(motions, scenes, window=window, stride=args.stride)
+    t0 = time.perf_counter()
+    res = train(ds, model_cfg, tcfg, args.out, resume=args.resume, device=args.device,
+                progress=not args.no_progress)
+    res.pop("bundle", None)
+    recs = res.pop("records")
+    res.update({"windows": len(ds), "motions": len(motions), "config": preset, "seconds": round(time.perf_counter() - t0, 2),
+                "first_loss": recs[0]["loss"] if recs else None, "final_loss": recs[-1]["loss"] if recs else None})
+    return res
+
+
+def _parse_keys(args, motion) -> list[int] | None:
+    n = len(motion)
+    if args.keys and args.every:
+        raise InputError(None, "give either --keys or --every, not both")
+    if args.keys:
+        try:
+            return [int(k) for k in args.keys.split(",") if k.strip()]
+        except ValueError:
+            raise InputError(None, f"--keys must be comma-separated integers, got {args.keys!r}") from None
+    if args.every:
+        if args.every < 1:
+            raise InputError(None, f"--every must be >= 1, got {args.every}")
+        last = (args.length or n) - 1
+        ks = list(range(0, min(n, last + 1), args.every))
+        if ks[-1] != min(n - 1, last):
+            ks.append(min(n - 1, last))
+        return ks
+    return None
+
+
+def _sample(args) -> dict:
+    import numpy as np
+
+    from .checkpoint import load_model
+    from .retarget import export_motion, import_motion
+    from .sampler import inbetween
+    from .scene import load_scene
+    from .train import pick_device
+
+    motion = import_motion(args.keyframes)
+    keys = _parse_keys(args, motion)
+    scene = load_scene(args.scene) if args.scene else None
+    bundle = load_model(args.model, device=pick_device(args.device))
+    t0 = time.perf_counter()
+    out = inbetween(motion, keys, scene=scene, model=bundle, length=args.length, steps=args.steps,
+                    guidance=args.guidance, t_star=args.t_star, eta=args.eta, seed=args.seed,
+                    progress=not args.no_progress)
+    secs = time.perf_counter() - t0
+    export_motion(args.out, out)
+    return {"output": args.out, "frames": len(out), "keys": len(out.meta["key_frames"]),
+            "windows": out.meta["windows"], "scene": out.meta["scene"], "steps": args.steps,
+            "guidance": args.guidance, "t_star": out.meta["t_star"], "seconds": round(secs, 2),
+            "device": str(bundle.device), "max_key_error_m": _key_error(out, motion, np)}
+
+
+def _key_error(out, motion, np) -> float | None:
+    """Largest joint distance between the result and the input at the key frames (metres)."""
+    k = out.meta["key_frames"]
+    if len(motion) != len(out) or not k:
+        return None
+    return round(float(np.linalg.norm(out.joints[k] - motion.joints[k], axis=-1).max()), 5)
+
+
+def add_train_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("train", help="train a SceneMI model on motion files (and scenes)")
+    p.add_argument("motions", nargs="*", help="motion files (.npz, .bvh) or folders of them")
+    p.add_argument("--out", required=True, help="output folder: checkpoint.pt, model.safetensors, log.jsonl")
+    p.add_argument("--config", choices=None, help="model configuration: paper, cpu (default) or tiny")
+    p.add_argument("--scene", help="one scene (mesh or SDF) shared by all the positional motions")
+    p.add_argument("--manifest", help='JSON list of {"motion": path, "scene": path or null}, paths relative to it')
+    p.add_argument("--synthetic", type=int, default=0, help="add N synthetic motions (a smoke run)")
+    p.add_argument("--steps", type=int, help="training steps (default from the configuration)")
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--stride", type=int, default=30, help="frames between window starts (default 30)")
+    p.add_argument("--seed", type=int, help="training seed (default 0, or the checkpoint's)")
+    p.add_argument("--log-every", type=int)
+    p.add_argument("--save-every", type=int)
+    p.add_argument("--workers", type=int, help="data-loader worker processes (default 0)")
+    p.add_argument("--resume", help="resume from this checkpoint.pt (its configuration unless --config)")
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda[:N]")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_train)
+    return p
+
+
+def add_sample_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("sample", help="in-between key frames with a trained SceneMI model")
+    p.add_argument("--keyframes", required=True, help="motion file (.npz, .bvh) holding the key poses on its timeline")
+    p.add_argument("--model", required=True, help="checkpoint (.pt or .safetensors)")
+    p.add_argument("--out", required=True, help="output motion (.npz or .bvh)")
+    p.add_argument("--scene", help="scene mesh (.ply/.obj/.glb) or SDF (.npz, PROX .json)")
+    p.add_argument("--keys", help="comma-separated key frame indices (default: the file's valid frames)")
+    p.add_argument("--every", type=int, help="a key every N frames (and the last frame)")
+    p.add_argument("--length", type=int, help="frames of the result (default: the input's)")
+    p.add_argument("--steps", type=int, default=100, help="sampling steps (1000 = full; default 100)")
+    p.add_argument("--guidance", type=float, default=2.5, help="classifier-free guidance scale on the scene")
+    p.add_argument("--t-star", type=int, help="T*: keys imputed while t >= T* (default: the model's)")
+    p.add_argument("--eta", type=float, help="DDIM eta (default 0; 1 with --steps 1000 = ancestral DDPM)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda[:N]")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_sample)
+    return p

@@ -1,0 +1,428 @@
+"""SceneMI inference: guided, imputed denoising of windows and autoregressive in-betweening.
+
+**One window** (:func:`sample_windows`, paper Sec. 3.2 "Inference" and 3.2.1), batched over
+windows, for each time step t of the (respaced) schedule, descending:
+
+1. Imputation: x_t' = m * s + (1 - m) * x_t while t >= T* (0-indexed; the paper's
+   t in [T, T*+1]); below T* the keys are denoised freely with the rest (t in [T*, 1] in the
+   paper's numbering). With ``pin_ends`` (as the official training code) keys on the window's
+   first / last frame are imputed at every step.
+2. Classifier-free guidance on the global scene only:
+   x0_hat = w D(x_t', t, m, c_l', b, c_g) + (1 - w) D(x_t', t, m, c_l', b, {}); both passes see
+   the keys and the BPS; they run as one batch; the ViT embedding of c_g is computed once per
+   window, before the loop. Windows without scene geometry run the unconditional pass only.
+3. The DDIM-style step of :class:`scenemi.diffusion.DDIMSampler` (eta = 0: DDIM; 1000 steps and
+   eta = 1: the paper's ancestral DDPM sampler).
+4. After the last step the keys that are still imputed at t = 0 (all of them when T* = 0, the
+   pinned ends otherwise) are put back, so with T* = 0 the output meets clean keys exactly.
+
+All randomness comes from one ``torch.Generator`` per window (seeded from ``seed``), so a result
+does not depend on what else is in the batch.
+
+**Any length** (:func:`inbetween`): windows of N = 121 frames; window k+1 starts N - v = 61
+frames after window k and takes the v = 60 frames it shares with the committed result as its
+first keys (plus the user's keys inside it); the final window is moved back to end on the last
+frame (it then inherits more than 60 frames); a sequence shorter than N is one window whose
+frames past the end are free and dropped. Over each overlap the committed and the new frames
+are cross-faded (6D rotations and translation, linear weights), so there is no seam. Each window
+is canonicalised at its first key (the first frame for k > 0); the result is mapped back to the
+world frame and its joints are FK of its rotations on the subject skeleton.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from . import rotations as rot
+from .checkpoint import ModelBundle, load_model
+from .diffusion import DDIMSampler
+from .errors import InputError
+from .features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
+from .motion import Motion
+from .scene import Scene, load_scene
+from .scene_features import NO_SCENE_MESSAGE, bps_features, occupancy_grid, scene_has_geometry
+from .skeleton import NUM_JOINTS, Skeleton, fk_numpy
+from .train import decode_batched, imputation_mask
+
+log = logging.getLogger("scenemi")
+
+DEFAULT_OVERLAP = 60          # v: frames each window inherits from the previous result
+ENV_CHECKPOINT = "SCENEMI_CHECKPOINT"
+
+
+# ----------------------------------------------------------------------------------- one window
+@dataclass
+class WindowBatch:
+    """Conditions of B windows (tensors): keys normalised, zero at non-key frames."""
+
+    keys: torch.Tensor        # (B, N, 201)
+    mask: torch.Tensor        # (B, N) bool
+    bps: torch.Tensor         # (B, N, 64, 3)
+    shape: torch.Tensor       # (B, 7)
+    occupancy: torch.Tensor   # (B, 24, 48, 48)
+    has_scene: torch.Tensor   # (B,) bool
+
+    def to(self, device) -> "WindowBatch":
+        return WindowBatch(*(getattr(self, f).to(device) for f in
+                             ("keys", "mask", "bps", "shape", "occupancy", "has_scene")))
+
+
+def guided_x0(net, x_in, t, wb: WindowBatch, scene_emb, guidance: float) -> torch.Tensor:
+    """x0_hat = w * D(.., c_g) + (1 - w) * D(.., {}), conditional and unconditional in one batch;
+    windows without a scene (or w = 1) take a single pass."""
+    keep = wb.has_scene.to(x_in.dtype)
+    idx = torch.nonzero(wb.has_scene, as_tuple=False).flatten() if guidance != 1.0 else x_in.new_zeros(0, dtype=torch.long)
+    if idx.numel() == 0:
+        return net(x_in, t, wb.mask, wb.bps, wb.shape, scene_emb, keep)
+    cat = lambda a: torch.cat([a, a[idx]], 0)  # noqa: E731
+    keep2 = torch.cat([keep, torch.zeros(idx.numel(), dtype=keep.dtype, device=keep.device)])
+    out = net(cat(x_in), cat(t), cat(wb.mask), cat(wb.bps), cat(wb.shape), cat(scene_emb), keep2)
+    B = x_in.shape[0]
+    x0, unc = out[:B], out[B:]
+    x0 = x0.clone()
+    x0[idx] = guidance * x0[idx] + (1.0 - guidance) * unc
+    return x0
+
+
+def _randn(generators, shape, device):
+    return torch.stack([torch.randn(shape, generator=g) for g in generators]).to(device)
+
+
+@torch.no_grad()
+def sample_windows(bundle: ModelBundle, wb: WindowBatch, *, steps: int = 100, guidance: float = 2.5,
+                   t_star: int | None = None, eta: float | None = None, generators=None, seed: int = 0,
+                   pin_ends: bool | None = None, progress: bool = False) -> torch.Tensor:
+    """Denoise B windows; returns normalised x0 (B, N, 201) on the model's device."""
+    cfg, net = bundle.config, bundle.net
+    dev = bundle.device
+    T = cfg.diffusion_steps
+    t_star = default_t_star(cfg) if t_star is None else int(t_star)
+    eta = (1.0 if steps == T else 0.0) if eta is None else float(eta)
+    pin_ends = cfg.pin_ends if pin_ends is None else bool(pin_ends)
+    sampler = DDIMSampler(bundle.schedule, steps, eta)
+    wb = wb.to(dev)
+    B, N, _ = wb.keys.shape
+    if generators is None:
+        generators = [torch.Generator().manual_seed(seed + b) for b in range(B)]
+    net.eval()
+    x = _randn(generators, (N, FEATURE_DIM), dev)                                 # x_T ~ N(0, I)
+    scene_emb = net.encode_scene(wb.occupancy.float())                           # once per window
+    it = sampler.timesteps
+    if progress:
+        from tqdm.auto import tqdm
+
+        it = tqdm(it, desc="denoise", unit="step", leave=False)
+    for i, t in enumerate(it):
+        tt = torch.full((B,), t, dtype=torch.long, device=dev)
+        imp = imputation_mask(wb.mask, tt, t_star, pin_ends)[..., None].to(x.dtype)         # 1.
+        x_in = imp * wb.keys + (1 - imp) * x
+        x0 = guided_x0(net, x_in, tt, wb, scene_emb, guidance)                             # 2.
+        noise = _randn(generators, (N, FEATURE_DIM), dev) if (sampler.eta > 0 and i + 1 < len(sampler)) else None
+        x = sampler.step(x0, i, x_in, noise)                                                # 3.
+    imp = imputation_mask(wb.mask, torch.zeros(B, dtype=torch.long, device=dev), t_star, pin_ends)[..., None].to(x.dtype)
+    return imp * wb.keys + (1 - imp) * x                                                     # 4.
+
+
+def default_t_star(cfg) -> int:
+    return cfg.t_star if cfg.noise_aware else 0
+
+
+# ----------------------------------------------------------------------------------- key frames
+@dataclass
+class KeySequence:
+    """World-frame key poses on a timeline of ``length`` frames (only key frames are meaningful)."""
+
+    local_rotmats: np.ndarray   # (L, 22, 3, 3)
+    transl: np.ndarray          # (L, 3)
+    key_mask: np.ndarray        # (L,) bool
+    skeleton: Skeleton
+    fps: float
+    scene: Scene | None
+    seed: int = 0
+
+    @property
+    def length(self) -> int:
+        return len(self.key_mask)
+
+
+def _as_pose_arrays(keyframes, skeleton):
+    """-> local_rotmats (K, 22, 3, 3), transl (K, 3), skeleton, fps, valid."""
+    if isinstance(keyframes, Motion):
+        return keyframes.local_rotmats, keyframes.transl, keyframes.skeleton, keyframes.fps, keyframes.valid
+    if isinstance(keyframes, dict):
+        d = keyframes
+        if "local_rotmats" in d:
+            L = np.asarray(d["local_rotmats"], np.float64)
+        elif "global_orient" in d and "body_pose" in d:
+            aa = np.concatenate([np.asarray(d["global_orient"], np.float64)[:, None],
+                                 np.asarray(d["body_pose"], np.float64)], 1)
+            L = rot.axis_angle_to_matrix(aa)
+        else:
+            raise InputError(None, "keyframe dict needs 'local_rotmats' or 'global_orient' + 'body_pose', and 'transl'")
+        if "transl" not in d:
+            raise InputError(None, "keyframe dict needs 'transl'")
+        return L, np.asarray(d["transl"], np.float64), skeleton, float(d.get("fps", 30.0)), None
+    if isinstance(keyframes, (tuple, list)) and len(keyframes) == 2:
+        return np.asarray(keyframes[0], np.float64), np.asarray(keyframes[1], np.float64), skeleton, 30.0, None
+    raise InputError(None, f"keyframes must be a Motion, a dict of arrays or (local_rotmats, transl), "
+                           f"got {type(keyframes).__name__}")
+
+
+def prepare_keys(keyframes, key_indices=None, *, length: int | None = None, scene=None,
+                 skeleton: Skeleton | None = None, fps: float = 30.0, seed: int = 0) -> KeySequence:
+    """Validate key poses and put them on their timeline.
+
+    ``keyframes`` is a :class:`Motion` (or arrays) either on the full timeline (the keys are its
+    frames ``key_indices``, default: its ``valid`` frames) or holding exactly the key poses in
+    the order of ``key_indices`` (when it has ``len(key_indices)`` frames). ``length`` defaults
+    to the motion's length (full timeline) or the last key + 1.
+    """
+    L, tr, sk, kf_fps, valid = _as_pose_arrays(keyframes, skeleton)
+    sk = sk or skeleton or Skeleton.default()
+    if L.ndim != 4 or L.shape[1:] != (NUM_JOINTS, 3, 3) or tr.shape != (L.shape[0], 3):
+        raise InputError(None, f"key poses must be (K, 22, 3, 3) rotations and (K, 3) translations, got "
+                               f"{L.shape} and {tr.shape}")
+    if abs(kf_fps - fps) > 1e-3 * fps:
+        raise InputError(None, f"key frames are at {kf_fps:g} fps; the model works at {fps:g} fps (resample first)")
+    K = L.shape[0]
+    if key_indices is None:
+        if valid is None:
+            raise InputError(None, "key_indices are required for key poses given as arrays")
+        idx = np.flatnonzero(np.asarray(valid, bool))
+        in_order = False
+    else:
+        idx = np.asarray(key_indices).reshape(-1)
+        if idx.size and not np.issubdtype(idx.dtype, np.integer):
+            if not np.all(np.isfinite(idx)) or not np.all(idx == np.round(idx)):
+                raise InputError(None, f"key indices must be integers, got {idx[:8].tolist()}")
+            idx = idx.astype(np.int64)
+        in_order = K == idx.size
+    if idx.size < 2:
+        raise InputError(None, f"in-betweening needs at least two key frames, got {idx.size}")
+    u, c = np.unique(idx, return_counts=True)
+    if (c > 1).any():
+        raise InputError(None, f"duplicate key indices {u[c > 1][:8].tolist()}")
+    if length is None:
+        length = int(idx.max()) + 1 if in_order else K
+    length = int(length)
+    bad = idx[(idx < 0) | (idx >= length)]
+    if bad.size:
+        raise InputError(None, f"key indices {bad[:8].tolist()} lie outside the sequence [0, {length})")
+    if not in_order and idx.max() >= K:
+        raise InputError(None, f"key index {int(idx.max())} is past the {K} frames given")
+    src = np.arange(idx.size) if in_order else idx
+    kl, kt = L[src], tr[src]
+    finite = np.isfinite(kl).all(axis=(1, 2, 3)) & np.isfinite(kt).all(axis=1)
+    if not finite.all():
+        raise InputError(None, f"key frames {idx[~finite][:8].tolist()} contain NaN or infinite values")
+    err = np.abs(kl @ np.swapaxes(kl, -1, -2) - np.eye(3)).max(axis=(1, 2, 3))
+    det = np.linalg.det(kl).min(axis=1)
+    badr = (err > 1e-3) | (det < 0.5)
+    if badr.any():
+        raise InputError(None, f"key frames {idx[badr][:8].tolist()} hold matrices that are not rotations")
+    full_L = np.tile(np.eye(3), (length, NUM_JOINTS, 1, 1))
+    full_t = np.zeros((length, 3))
+    full_L[idx], full_t[idx] = kl, kt
+    mask = np.zeros(length, bool)
+    mask[idx] = True
+    if isinstance(scene, (str, os.PathLike)):
+        scene = load_scene(scene)
+    return KeySequence(full_L, full_t, mask, sk, fps, scene, seed)
+
+
+def plan_windows(length: int, window: int, overlap: int = DEFAULT_OVERLAP) -> list[int]:
+    """Window start frames: 0, then every ``window - overlap``; the last one ends on the last frame."""
+    if not 0 <= overlap < window:
+        raise ValueError(f"overlap must be in [0, {window}), got {overlap}")
+    starts = [0]
+    while starts[-1] + window < length:
+        starts.append(min(starts[-1] + window - overlap, length - window))
+    return starts
+
+
+# ----------------------------------------------------------------------------------- sequences
+class _State:
+    def __init__(self, seq: KeySequence, bundle: ModelBundle, overlap: int, body):
+        self.seq = seq
+        self.N = bundle.config.window
+        self.starts = plan_windows(seq.length, self.N, overlap)
+        self.rot = np.tile(np.eye(3), (seq.length, NUM_JOINTS, 1, 1))
+        self.tr = np.zeros((seq.length, 3))
+        self.done = 0                      # frames [0, done) committed
+        self.exact = np.zeros(seq.length, bool)
+        self.gen = torch.Generator().manual_seed(int(seq.seed))
+        self.shape = shape_feature(seq.skeleton).astype(np.float32)
+        self.body = body
+        self.has_scene = scene_has_geometry(seq.scene)
+
+    def window(self, k: int, stats):
+        """Conditions of window k: normalised keys, mask, bps, occupancy, and the canonical map."""
+        s, N, seq = self.starts[k], self.N, self.seq
+        frames = np.arange(s, s + N)
+        real = frames < seq.length
+        fr = frames[real]
+        L = np.tile(np.eye(3), (N, NUM_JOINTS, 1, 1))
+        tr = np.zeros((N, 3))
+        mask = np.zeros(N, bool)
+        user = np.zeros(N, bool)
+        L[real], tr[real] = seq.local_rotmats[fr], seq.transl[fr]
+        mask[real] = seq.key_mask[fr]
+        user[real] = seq.key_mask[fr]
+        inherited = real & (frames < self.done)                     # committed frames are keys
+        L[inherited], tr[inherited] = self.rot[frames[inherited]], self.tr[frames[inherited]]
+        mask |= inherited
+        ref = int(np.flatnonzero(mask)[0])
+        R, t = canonical_transform(L, tr, frame=ref)
+        ki = np.flatnonzero(mask)
+        Lc, trc = apply_transform(R, t, L[ki], tr[ki])
+        J = fk_numpy(Lc, trc, seq.skeleton)
+        keys = np.zeros((N, FEATURE_DIM), np.float32)
+        keys[ki] = encode(Lc, trc, J)
+        keys_n = stats.normalise(torch.from_numpy(keys)) * torch.from_numpy(mask[:, None].astype(np.float32))
+        occ = occupancy_grid(seq.scene, R, t)
+        bps = bps_features(L, tr, seq.skeleton, mask, seq.scene, R, self.body if self.has_scene else None)
+        return dict(keys=keys_n, mask=torch.from_numpy(mask), bps=torch.from_numpy(bps),
+                    shape=torch.from_numpy(self.shape), occ=torch.from_numpy(occ),
+                    has=torch.tensor(self.has_scene), R=R, t=t, frames=frames, real=real, user=user, L=L, tr=tr)
+
+    def commit(self, k: int, w: dict, x_raw: np.ndarray, final_imp: np.ndarray) -> None:
+        """Map window k's canonical result to the world and merge it (cross-fade over the overlap)."""
+        R, t = w["R"], w["t"]
+        Rc, trc = decode_batched(torch.from_numpy(x_raw.astype(np.float64)))
+        Rw, trw = apply_transform(R.T, -R.T @ t, Rc.numpy(), trc.numpy())
+        # exact keys where they were imputed at the end (step 4 of sample_windows)
+        Rw[final_imp], trw[final_imp] = w["L"][final_imp], w["tr"][final_imp]
+        frames, real = w["frames"], w["real"]
+        fr = frames[real]
+        Rw, trw = Rw[real], trw[real]
+        ov = fr < self.done
+        if ov.any():
+            n = int(ov.sum())
+            a = (np.arange(1, n + 1) / (n + 1))[:, None]
+            f = fr[ov]
+            d6 = (1 - a[:, :, None]) * rot.matrix_to_rot6d(self.rot[f]) + a[:, :, None] * rot.matrix_to_rot6d(Rw[ov])
+            self.rot[f] = rot.rot6d_to_matrix(d6)
+            self.tr[f] = (1 - a) * self.tr[f] + a * trw[ov]
+        new = ~ov
+        self.rot[fr[new]], self.tr[fr[new]] = Rw[new], trw[new]
+        self.done = max(self.done, int(fr.max()) + 1)
+        ex = (final_imp & w["user"])[real]
+        self.exact[fr[ex]] = True
+
+    def motion(self, meta: dict) -> Motion:
+        seq = self.seq
+        ex = self.exact
+        self.rot[ex], self.tr[ex] = seq.local_rotmats[ex], seq.transl[ex]
+        return Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta)
+
+
+def _resolve_model(model, device) -> ModelBundle:
+    if isinstance(model, ModelBundle):
+        return model.to(device) if device is not None else model
+    if model is None:
+        model = os.environ.get(ENV_CHECKPOINT)
+        if not model:
+            raise InputError(None, f"no SceneMI model: pass model= (a ModelBundle or a checkpoint path) or set "
+                                   f"{ENV_CHECKPOINT}; train one with `scenemi train`")
+    if device is None:
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    return load_model(model, device=device)
+
+
+def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100, guidance: float = 2.5,
+                   t_star: int | None = None, eta: float | None = None, overlap: int = DEFAULT_OVERLAP,
+                   device=None, body=None, progress: bool = False) -> list[Motion]:
+    """In-between several key sequences, their k-th windows denoised together in one batch."""
+    bundle = _resolve_model(model, device)
+    cfg = bundle.config
+    T = cfg.diffusion_steps
+    if not 1 <= int(steps) <= T:
+        raise InputError(None, f"steps must be in [1, {T}], got {steps}")
+    t_star_eff = default_t_star(cfg) if t_star is None else int(t_star)
+    if not 0 <= t_star_eff < T:
+        raise InputError(None, f"t_star must be in [0, {T}), got {t_star}")
+    if not math.isfinite(guidance) or guidance < 0:
+        raise InputError(None, f"guidance must be a finite number >= 0, got {guidance}")
+    pin_ends = cfg.pin_ends
+    if any(scene_has_geometry(s.scene) for s in sequences) and body is None:
+        from .body import BodyModel
+
+        body = BodyModel.load()
+    states = []
+    for s in sequences:
+        if abs(s.fps - cfg.fps) > 1e-3 * cfg.fps:
+            raise InputError(None, f"key frames are at {s.fps:g} fps; this model works at {cfg.fps:g} fps")
+        if s.scene is None:
+            log.info("no scene given: the model runs without scene")
+        elif s.scene.is_empty:
+            log.warning(NO_SCENE_MESSAGE)
+        gaps = np.diff(np.flatnonzero(s.key_mask))
+        if gaps.size and gaps.max() > cfg.window - overlap:
+            log.warning("key frames up to %d frames apart: windows advance %d frames at a time, so a window may "
+                        "have to reach a far key from an extrapolated pose", int(gaps.max()), cfg.window - overlap)
+        states.append(_State(s, bundle, overlap, body))
+    n_windows = max(len(st.starts) for st in states)
+    for k in range(n_windows):
+        active = [st for st in states if k < len(st.starts)]
+        ws = [st.window(k, bundle.stats) for st in active]
+        wb = WindowBatch(torch.stack([w["keys"] for w in ws]), torch.stack([w["mask"] for w in ws]),
+                         torch.stack([w["bps"] for w in ws]), torch.stack([w["shape"] for w in ws]),
+                         torch.stack([w["occ"] for w in ws]), torch.stack([w["has"] for w in ws]))
+        x0 = sample_windows(bundle, wb, steps=steps, guidance=guidance, t_star=t_star_eff, eta=eta,
+                            generators=[st.gen for st in active], pin_ends=pin_ends, progress=progress)
+        x_raw = bundle.stats.denormalise(x0.float()).cpu().numpy()
+        B, N = wb.mask.shape
+        fin = imputation_mask(wb.mask, torch.zeros(B, dtype=torch.long), t_star_eff, pin_ends).numpy()
+        for b, (st, w) in enumerate(zip(active, ws)):
+            st.commit(k, w, x_raw[b], fin[b])
+    out = []
+    for st in states:
+        seq = st.seq
+        meta = {"frame": "world", "producer": "scenemi.inbetween", "steps": int(steps), "guidance": float(guidance),
+                "t_star": t_star_eff, "eta": (1.0 if steps == T else 0.0) if eta is None else float(eta),
+                "seed": int(seq.seed), "windows": len(st.starts), "window_starts": st.starts,
+                "key_frames": np.flatnonzero(seq.key_mask).tolist(),
+                "scene": "given" if st.has_scene else "none", "model": bundle.source, "model_config": cfg.name}
+        if not st.has_scene:
+            meta["scene_note"] = NO_SCENE_MESSAGE
+        out.append(st.motion(meta))
+    return out
+
+
+def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: int | None = None,
+              steps: int = 100, guidance: float = 2.5, t_star: int | None = None, eta: float | None = None,
+              seed: int = 0, overlap: int = DEFAULT_OVERLAP, device=None, skeleton: Skeleton | None = None,
+              body=None, progress: bool = False) -> Motion:
+    """Scene-aware motion in-betweening (SceneMI) of key poses, any length, in the world frame.
+
+    Args:
+        keyframes: a :class:`Motion` (or ``(local_rotmats, transl)`` / a dict of arrays with
+            ``skeleton=``): on the full timeline (keys at ``key_indices``, default its ``valid``
+            frames), or exactly the key poses in the order of ``key_indices``.
+        key_indices: frame index of each key (at least two, inside the sequence, no duplicates).
+        scene: a :class:`Scene`, a scene file, or None. No geometry: the model runs without scene
+            (logged, and ``meta['scene'] == 'none'``).
+        model: a :class:`ModelBundle`, a checkpoint path (``.pt`` / ``.safetensors``), or None for
+            ``$SCENEMI_CHECKPOINT``.
+        length: frames of the result (default: the motion's length, or the last key + 1).
+        steps: sampling steps (1000 = the full schedule); ``eta`` defaults to 0 (DDIM) for fewer
+            steps and 1 (ancestral DDPM, the paper's sampler) for all 1000.
+        guidance: classifier-free guidance scale w on the global scene (paper: 2.5).
+        t_star: T*, keys imputed while t >= T* (default: the model's, 20 for a noise-aware model).
+        seed: the result is a deterministic function of the inputs and the seed.
+    Returns:
+        a :class:`Motion` of ``length`` frames, world frame; joints are FK of its rotations.
+    """
+    seq = prepare_keys(keyframes, key_indices, length=length, scene=scene, skeleton=skeleton,
+                       fps=30.0 if not isinstance(keyframes, Motion) else keyframes.fps, seed=seed)
+    bundle = _resolve_model(model, device)
+    if abs(seq.fps - bundle.config.fps) > 1e-3 * bundle.config.fps:
+        raise InputError(None, f"key frames are at {seq.fps:g} fps; the model works at {bundle.config.fps:g} fps "
+                               "(resample first)")
+    return inbetween_many([seq], bundle, steps=steps, guidance=guidance, t_star=t_star, eta=eta, overlap=overlap,
+                          body=body, progress=progress)[0]

@@ -1,0 +1,158 @@
+"""SceneMI's two scene descriptors of a window (paper Sec. 3.1), computed in the window's canonical frame.
+
+The canonical frame is the one of :func:`scenemi.features.canonicalize`: the pelvis of the
+window's reference frame (its first frame, or its first key) above the origin, its heading turned
+to +y, z up, the floor kept at z = 0. A world point ``p`` maps to ``R @ p + t``.
+
+**Global occupancy grid** c_g (:func:`occupancy_grid`), a ``uint8`` array of shape
+``GRID_SHAPE = (24, 48, 48)`` indexed ``[k, i, j]`` = ``[height z, forward y, lateral x]``:
+
+* cell ``(k, i, j)`` has its centre at ``x = -2.4 + 0.1 (j + 0.5)``, ``y = -2.4 + 0.1 (i + 0.5)``,
+  ``z = 0.1 (k + 0.5)`` in the canonical frame (48 cells of 0.1 m over +-2.4 m horizontally, 24
+  cells over 0 to 2.4 m in height);
+* the 24 height slices come first so that they are the ViT's 24 input channels and each slice
+  is a 48 x 48 image (rows forward, columns lateral);
+* a cell is occupied (1) when the scene surface passes closer than ``OCC_RADIUS`` = 0.05 m to its
+  centre, i.e. through the ball inscribed in the cell, or, for a signed scene (an SDF grid, a
+  mesh), when the centre is inside geometry: occupied iff ``sdf(centre) < 0.05`` (signed) or
+  ``distance(centre) < 0.05`` (unsigned). The comparison keeps ``OCC_EPS`` = 0.1 mm of slack so
+  that a surface lying exactly on a cell boundary (a floor at z = 0 is the usual one) is not
+  marked: the floor is implied by the frame, it is not in the grid.
+* one vectorised scene query for all 55,296 centres (about 20 ms against a mesh).
+
+Open meshes (a scanned room, a single wall) have no meaningful inside; their sign comes from ray
+parity (see :mod:`scenemi.scene`). Pass ``signed=False`` to mark surfaces only.
+
+**Keyframe-local BPS** c_l (:func:`bps_features`), ``float32 (N, 64, 3)``: for each key frame the
+64 anchor vertices of the posed body (:meth:`scenemi.body.BodyModel.anchor_points`, fixed indices
+chosen once by farthest-point sampling on the T-pose surface), and the offset from each anchor to
+its nearest scene point, expressed in the canonical frame; offsets longer than ``BPS_MAX`` = 1 m
+are rescaled to unit length; zero at non-key frames.
+
+A scene with no geometry (``None`` or :meth:`Scene.empty`) gives an all-zero grid and zero BPS
+and :class:`SceneFeatures` says ``has_scene=False``: the model then runs without the scene (its
+global scene condition is dropped, as in the unconditional branch of classifier-free guidance).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import NUM_ANCHORS, BodyModel
+from .errors import InputError
+from .scene import Scene
+from .skeleton import Skeleton
+
+log = logging.getLogger("scenemi")
+
+GRID_SHAPE = (24, 48, 48)       # (height z, forward y, lateral x)
+VOXEL = 0.1                     # metres per cell
+GRID_HALF_EXTENT = 2.4          # horizontal axes over [-2.4, 2.4] m
+GRID_HEIGHT = 2.4               # z over [0, 2.4] m
+OCC_RADIUS = 0.05               # surface within this distance of a cell centre -> occupied
+OCC_EPS = 1e-4                  # slack so a surface exactly on a cell boundary is not marked
+BPS_MAX = 1.0                   # offsets longer than this are rescaled to unit length
+NO_SCENE_MESSAGE = "no scene geometry: the model runs without scene (global scene dropped, zero BPS)"
+
+
+def cell_centres() -> np.ndarray:
+    """(24, 48, 48, 3) canonical-frame centres of the grid cells, in the grid's ``[z, y, x]`` order."""
+    nz, ny, nx = GRID_SHAPE
+    x = -GRID_HALF_EXTENT + VOXEL * (np.arange(nx) + 0.5)
+    y = -GRID_HALF_EXTENT + VOXEL * (np.arange(ny) + 0.5)
+    z = VOXEL * (np.arange(nz) + 0.5)
+    Z, Y, X = np.meshgrid(z, y, x, indexing="ij")
+    return np.stack([X, Y, Z], axis=-1)
+
+
+_CENTRES = cell_centres().reshape(-1, 3)
+
+
+def scene_has_geometry(scene: Scene | None) -> bool:
+    return scene is not None and not scene.is_empty
+
+
+def _check_transform(R, t):
+    R = np.asarray(R, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    if R.shape != (3, 3) or t.shape != (3,) or not (np.isfinite(R).all() and np.isfinite(t).all()):
+        raise InputError(None, f"canonical transform must be a finite (3,3) rotation and (3,) translation, "
+                               f"got {R.shape} and {t.shape}")
+    return R, t
+
+
+def occupancy_grid(scene: Scene | None, R, t, signed: bool | None = None) -> np.ndarray:
+    """The (24, 48, 48) uint8 occupancy grid of ``scene`` in the canonical frame ``p_c = R p_w + t``.
+
+    ``signed``: use the signed distance (inside counts as occupied); default: True for SDF grids
+    and meshes, False for point clouds (which have no inside). An empty scene gives zeros.
+    """
+    R, t = _check_transform(R, t)
+    if not scene_has_geometry(scene):
+        return np.zeros(GRID_SHAPE, np.uint8)
+    if signed is None:
+        signed = scene.kind in ("sdf_grid", "mesh")
+    world = (_CENTRES - t) @ R                       # R^T (c - t), row-vector form
+    if signed:
+        d = scene.sdf(world)
+    else:
+        d = scene.nearest(world)[1]
+    occ = d < OCC_RADIUS - OCC_EPS
+    return occ.reshape(GRID_SHAPE).astype(np.uint8)
+
+
+def bps_offsets(anchors_world: np.ndarray, scene: Scene | None, R) -> np.ndarray:
+    """Offsets (..., 64, 3) from world anchor points to their nearest scene points, rotated into
+    the canonical frame by ``R`` and rescaled to at most ``BPS_MAX``; zeros without a scene."""
+    a = np.asarray(anchors_world, dtype=np.float64)
+    if not scene_has_geometry(scene):
+        return np.zeros(a.shape, np.float32)
+    R = np.asarray(R, dtype=np.float64)
+    flat = a.reshape(-1, 3)
+    closest, _ = scene.nearest(flat)
+    off = (closest - flat) @ R.T                     # a rigid map moves offsets by its rotation only
+    n = np.linalg.norm(off, axis=1, keepdims=True)
+    off = off / np.maximum(n / BPS_MAX, 1.0)
+    return off.reshape(a.shape).astype(np.float32)
+
+
+def bps_features(local_rotmats, transl, skeleton: Skeleton, key_mask, scene: Scene | None, R,
+                 body: BodyModel | None = None) -> np.ndarray:
+    """Keyframe-local BPS (N, 64, 3): offsets at the key frames of a world-frame window, zero elsewhere.
+
+    ``local_rotmats`` (N, 22, 3, 3) and ``transl`` (N, 3) are world-frame poses (only the key
+    frames are read); ``key_mask`` (N,) bool; ``R`` the canonical rotation of the window.
+    """
+    key_mask = np.asarray(key_mask, bool)
+    N = key_mask.shape[0]
+    out = np.zeros((N, NUM_ANCHORS, 3), np.float32)
+    if not scene_has_geometry(scene) or not key_mask.any():
+        return out
+    body = BodyModel.load() if body is None else body
+    idx = np.flatnonzero(key_mask)
+    L = np.asarray(local_rotmats, dtype=np.float64)[idx]
+    tr = np.asarray(transl, dtype=np.float64)[idx]
+    anchors = body.anchor_points(L, tr, skeleton)            # (K, 64, 3) world
+    out[idx] = bps_offsets(anchors, scene, R)
+    return out
+
+
+@dataclass
+class SceneFeatures:
+    occupancy: np.ndarray   # (24, 48, 48) uint8
+    bps: np.ndarray         # (N, 64, 3) float32
+    has_scene: bool
+
+
+def window_scene_features(local_rotmats, transl, skeleton: Skeleton, key_mask, scene: Scene | None, R, t,
+                          body: BodyModel | None = None, signed: bool | None = None,
+                          warn: bool = True) -> SceneFeatures:
+    """Both descriptors of one window; logs a warning when the scene has no geometry."""
+    has = scene_has_geometry(scene)
+    if not has and warn and scene is not None:
+        log.warning(NO_SCENE_MESSAGE)
+    occ = occupancy_grid(scene, R, t, signed=signed)
+    bps = bps_features(local_rotmats, transl, skeleton, key_mask, scene, R, body)
+    return SceneFeatures(occ, bps, has)

@@ -1,0 +1,500 @@
+"""Training SceneMI: window datasets, normalisation statistics, the losses and the training loop.
+
+**Datasets.** A corpus (ours, TRUMANS, AMASS, ...) is one :class:`WindowDataset` subclass whose
+items are dicts of numpy arrays (see :data:`ITEM_KEYS`):
+
+==============  ================  =========================================================
+key             shape / dtype     meaning
+==============  ================  =========================================================
+x               (N, 201) f32      canonicalised motion features (:mod:`scenemi.features`)
+offsets         (22, 3) f32       the subject skeleton's rest offsets (for FK in the losses)
+shape           (7,) f32          body-shape feature b
+occupancy       (24, 48, 48) u8   global occupancy grid c_g (:mod:`scenemi.scene_features`)
+bps             (N, 64, 3) f32    BPS offsets at *every* frame (the key mask zeroes them)
+has_scene       () bool           False: no geometry, c_g is always dropped and bps is zero
+==============  ================  =========================================================
+
+:class:`MotionWindowDataset` cuts 121-frame windows out of :class:`~scenemi.motion.Motion`
+objects (with optional scenes), canonicalises each at its first frame and computes the scene
+features once (cached in memory by default).
+
+**One training step** (paper Sec. 3.2 and 3.2.1; :func:`training_losses`):
+
+1. x0 = (x - mean) / std; t ~ U{0..T-1}; x_t = q_sample(x0, t, eps).
+2. Key mask m: with probability ``p_prefix`` the first 60 frames plus keys every r frames (the
+   autoregressive case, last frame free), with ``p_interval`` keys every r frames plus the last
+   (r from ``intervals``), otherwise k ~ U{2..N} keys including the first and the last.
+3. Noise-aware keys: level l ~ U(0, noise_max); l degrees of Gaussian noise on every joint
+   rotation (right-multiplied axis-angle), l cm on the root translation, joints recomputed by FK;
+   the first and last frame stay clean.
+4. Imputation x_t' = m * s + (1 - m) * x_t with s the noisy keys, only while t >= T*; keys on
+   the first / last frame (clean) at every step when ``pin_ends``.
+5. The global scene is dropped with probability ``p_drop_scene`` (only c_g; keys and BPS stay).
+6. Loss = L_simple (MSE on x0, mean over the N frames and 201 dims; the padding to 128 frames is
+   cropped before the loss) + 2.0 L_joints (squared distance of FK joints of the predicted
+   rotations and root translation to the ground-truth joints, mean over frames and joints)
+   + 10.0 L_vel (the same on frame-to-frame joint displacements).
+
+**Loop** (:func:`train`): AdamW, gradient clipping, EMA weights (with warm-up), CUDA with mixed
+precision (bf16, or fp16 with a grad scaler) when present, CPU otherwise; every step's randomness
+comes from a generator seeded by (seed, step) and the batches are a function of the step, so a
+resumed run continues exactly; resumable checkpoints carry the configs and the statistics; a tqdm
+bar; a JSON-lines loss log.
+"""
+from __future__ import annotations
+
+import abc
+import copy
+import dataclasses
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import rotations as rot
+from .checkpoint import (STD_FLOOR, ModelBundle, Stats, compare_configs, export_safetensors, load_checkpoint,
+                         load_state, save_checkpoint)
+from .diffusion import CosineSchedule
+from .errors import InputError
+from .features import FEATURE_DIM, SL_JOINTS, SL_LOCAL6D, SL_ROOT6D, SL_TRANSL, canonicalize, encode, shape_feature
+from .io.atomic import write_json
+from .motion import Motion
+from .nn import ModelConfig, SceneMIDenoiser, get_config
+from .scene import Scene
+from .scene_features import bps_features, occupancy_grid, scene_has_geometry
+from .skeleton import NUM_JOINTS, forward_kinematics
+
+log = logging.getLogger("scenemi")
+
+ITEM_KEYS = ("x", "offsets", "shape", "occupancy", "bps", "has_scene")
+
+
+# ----------------------------------------------------------------------------------- datasets
+class WindowDataset(abc.ABC):
+    """A corpus of fixed-length canonical windows; ``__getitem__`` returns a dict with ITEM_KEYS."""
+
+    window: int = 121
+
+    @abc.abstractmethod
+    def __len__(self) -> int: ...
+
+    @abc.abstractmethod
+    def __getitem__(self, i: int) -> dict: ...
+
+
+class MotionWindowDataset(WindowDataset):
+    """Windows of ``window`` frames every ``stride`` frames over a list of motions.
+
+    Args:
+        motions: :class:`Motion` objects (world frame, 30 fps). Windows with an invalid frame and
+            motions shorter than a window are skipped.
+        scenes: None, one :class:`Scene` for all motions, or one Scene-or-None per motion.
+        cache: keep the computed items in memory (about 0.3 MB a window).
+        signed: passed to :func:`scenemi.scene_features.occupancy_grid`.
+    """
+
+    def __init__(self, motions, scenes=None, window: int = 121, stride: int = 30, cache: bool = True,
+                 body=None, signed: bool | None = None, fps: float = 30.0):
+        self.motions = list(motions)
+        if not self.motions:
+            raise InputError(None, "no motions to build a dataset from")
+        if scenes is None or isinstance(scenes, Scene):
+            scenes = [scenes] * len(self.motions)
+        scenes = list(scenes)
+        if len(scenes) != len(self.motions):
+            raise InputError(None, f"{len(scenes)} scenes for {len(self.motions)} motions")
+        self.scenes = scenes
+        self.window, self.stride = int(window), int(stride)
+        if self.window < 2 or self.stride < 1:
+            raise ValueError(f"window must be >= 2 and stride >= 1, got {window}, {stride}")
+        self.signed, self._body, self.cache = signed, body, cache
+        self._cache: dict[int, dict] = {}
+        self.index: list[tuple[int, int]] = []
+        skipped = 0
+        for mi, m in enumerate(self.motions):
+            if not isinstance(m, Motion):
+                raise InputError(None, f"motion {mi} is a {type(m).__name__}, not a Motion")
+            if abs(m.fps - fps) > 1e-3 * fps:
+                raise InputError(m.meta.get("source"), f"motion {mi} is at {m.fps:g} fps; SceneMI windows are at {fps:g} fps")
+            n = len(m)
+            starts = list(range(0, n - self.window + 1, self.stride))
+            if n >= self.window and starts[-1] != n - self.window:
+                starts.append(n - self.window)          # the tail too
+            for s in starts:
+                if m.valid[s:s + self.window].all():
+                    self.index.append((mi, s))
+                else:
+                    skipped += 1
+        if skipped:
+            log.info("dataset: %d windows skipped (invalid frames)", skipped)
+        if not self.index:
+            raise InputError(None, f"no complete {self.window}-frame windows in {len(self.motions)} motions")
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    @property
+    def body(self):
+        if self._body is None:
+            from .body import BodyModel
+
+            self._body = BodyModel.load()
+        return self._body
+
+    def __getitem__(self, i: int) -> dict:
+        if i in self._cache:
+            return self._cache[i]
+        mi, s = self.index[i]
+        m, scene = self.motions[mi], self.scenes[mi]
+        sl = slice(s, s + self.window)
+        L, tr, J = m.local_rotmats[sl], m.transl[sl], m.joints[sl]
+        (Lc, trc, Jc), (R, t) = canonicalize(L, tr, J, frame=0)
+        has = scene_has_geometry(scene)
+        item = {
+            "x": encode(Lc, trc, Jc).astype(np.float32),
+            "offsets": m.skeleton.offsets.astype(np.float32),
+            "shape": shape_feature(m.skeleton).astype(np.float32),
+            "occupancy": occupancy_grid(scene, R, t, signed=self.signed),
+            "bps": bps_features(L, tr, m.skeleton, np.ones(self.window, bool), scene, R, self.body if has else None),
+            "has_scene": np.bool_(has),
+        }
+        if self.cache:
+            self._cache[i] = item
+        return item
+
+
+def collate(items: list[dict]) -> dict[str, torch.Tensor]:
+    return {k: torch.from_numpy(np.stack([np.asarray(it[k]) for it in items])) for k in ITEM_KEYS}
+
+
+def compute_stats(dataset: WindowDataset, std_floor: float = STD_FLOOR) -> Stats:
+    """Mean and std (floored at ``std_floor``) of the 201-D features over every frame of the dataset."""
+    s = np.zeros(FEATURE_DIM)
+    s2 = np.zeros(FEATURE_DIM)
+    n = 0
+    for i in range(len(dataset)):
+        x = np.asarray(dataset[i]["x"], np.float64)
+        s += x.sum(0)
+        s2 += (x * x).sum(0)
+        n += x.shape[0]
+    mean = s / n
+    std = np.sqrt(np.maximum(s2 / n - mean * mean, 0.0))
+    return Stats(mean, np.maximum(std, std_floor))
+
+
+# ----------------------------------------------------------------------------------- config
+@dataclass(frozen=True)
+class TrainConfig:
+    steps: int = 1_200_000              # official SceneMI num_steps
+    batch_size: int = 32
+    lr: float = 1e-4
+    weight_decay: float = 0.01
+    betas: tuple = (0.9, 0.999)
+    warmup_steps: int = 0
+    anneal: bool = False                # linear decay of the lr to 0 at ``steps``
+    grad_clip: float = 1.0
+    ema_decay: float = 0.9999           # GMD avg_model_beta; warm-up min(decay, (1+s)/(10+s))
+    lambda_joints: float = 2.0
+    lambda_vel: float = 10.0
+    p_drop_scene: float = 0.1
+    p_interval: float = 0.3
+    intervals: tuple = (3, 5, 10, 15, 20, 30, 60)
+    p_prefix: float = 0.1
+    prefix: int = 60                    # v, the frames an autoregressive window inherits
+    noise_max: float = 1.0              # l ~ U(0, noise_max): l deg, l cm
+    seed: int = 0
+    log_every: int = 100
+    save_every: int = 10_000
+    num_workers: int = 0
+    amp: bool = True                    # mixed precision on CUDA
+
+    def __post_init__(self):
+        object.__setattr__(self, "betas", tuple(self.betas))
+        object.__setattr__(self, "intervals", tuple(int(r) for r in self.intervals))
+        if self.steps < 1 or self.batch_size < 1:
+            raise ValueError("steps and batch_size must be >= 1")
+        if not (0 <= self.p_prefix and 0 <= self.p_interval and self.p_prefix + self.p_interval <= 1):
+            raise ValueError("p_prefix + p_interval must be within [0, 1]")
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["betas"], d["intervals"] = list(self.betas), list(self.intervals)
+        return d
+
+    def replace(self, **kw) -> "TrainConfig":
+        return dataclasses.replace(self, **{k: v for k, v in kw.items() if v is not None})
+
+
+TRAIN_PRESETS: dict[str, TrainConfig] = {
+    "paper": TrainConfig(),
+    "cpu": TrainConfig(steps=200_000, batch_size=32, lr=2e-4, warmup_steps=500, anneal=True, ema_decay=0.999,
+                       log_every=50, save_every=2_000),
+    # for tests: overfits one clip in 300 steps (about 15 s on 2 cores)
+    "tiny": TrainConfig(steps=300, batch_size=4, lr=3e-3, warmup_steps=20, ema_decay=0.99, log_every=20,
+                        save_every=1_000_000),
+}
+
+
+# ----------------------------------------------------------------------------------- masks, noise
+def sample_key_masks(B: int, N: int, g: torch.Generator, cfg: TrainConfig) -> torch.Tensor:
+    """(B, N) bool key masks (see the module doc, step 2)."""
+    masks = torch.zeros(B, N, dtype=torch.bool)
+    u = torch.rand(B, generator=g).tolist()
+    for b in range(B):
+        r = cfg.intervals[int(torch.randint(len(cfg.intervals), (1,), generator=g))]
+        if u[b] < cfg.p_prefix and cfg.prefix < N:
+            masks[b, :cfg.prefix] = True
+            masks[b, cfg.prefix - 1 + r::r] = True
+        elif u[b] < cfg.p_prefix + cfg.p_interval:
+            masks[b, ::r] = True
+            masks[b, N - 1] = True
+        else:
+            k = int(torch.randint(2, N + 1, (1,), generator=g))
+            masks[b, 0] = masks[b, N - 1] = True
+            if k > 2:
+                masks[b, 1 + torch.randperm(N - 2, generator=g)[:k - 2]] = True
+    return masks
+
+
+def encode_batched(R: torch.Tensor, transl: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
+    """(..., 22, 3, 3), (..., 3), (..., 22, 3) -> (..., 201), the layout of :func:`scenemi.features.encode`."""
+    d6 = rot.matrix_to_rot6d(R)
+    return torch.cat([transl, d6[..., 0, :], d6[..., 1:, :].flatten(-2), joints.flatten(-2)], -1)
+
+
+def decode_batched(x: torch.Tensor):
+    """(..., 201) -> rotations (..., 22, 3, 3), root translation (..., 3)."""
+    d6 = torch.cat([x[..., SL_ROOT6D], x[..., SL_LOCAL6D]], -1).reshape(x.shape[:-1] + (NUM_JOINTS, 6))
+    return rot.rot6d_to_matrix(d6), x[..., SL_TRANSL]
+
+
+def perturb_keys(x_raw: torch.Tensor, offsets: torch.Tensor, level: torch.Tensor, g: torch.Generator) -> torch.Tensor:
+    """Noisy copies of raw (B, N, 201) features: ``level`` (B,) degrees on every joint rotation and
+    ``level`` cm on the root translation, joints by FK; frames 0 and N-1 unchanged."""
+    B, N, _ = x_raw.shape
+    R, tr = decode_batched(x_raw)
+    sig_r = (level * math.pi / 180.0).to(x_raw)[:, None, None, None]
+    sig_t = (level / 100.0).to(x_raw)[:, None, None]
+    aa = torch.randn(B, N, NUM_JOINTS, 3, generator=g).to(x_raw) * sig_r
+    Rn = R @ rot.axis_angle_to_matrix(aa)
+    trn = tr + torch.randn(B, N, 3, generator=g).to(x_raw) * sig_t
+    J, _ = forward_kinematics(Rn, trn, offsets[:, None])
+    xn = encode_batched(Rn, trn, J)
+    xn[:, 0], xn[:, -1] = x_raw[:, 0], x_raw[:, -1]
+    return xn
+
+
+def fk_joints(x_raw: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+    """Joints (B, N, 22, 3) by FK of the rotations and root translation in raw features."""
+    R, tr = decode_batched(x_raw)
+    return forward_kinematics(R, tr, offsets[:, None])[0]
+
+
+def imputation_mask(mask: torch.Tensor, t: torch.Tensor, t_star: int, pin_ends: bool) -> torch.Tensor:
+    """(B, N) bool: where x_t is replaced by the keys at step t (keys while t >= T*; end keys always)."""
+    imp = mask & (t >= t_star)[:, None]
+    if pin_ends:
+        ends = torch.zeros_like(mask)
+        ends[:, 0] = ends[:, -1] = True
+        imp = imp | (mask & ends)
+    return imp
+
+
+def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict, stats: Stats, tcfg: TrainConfig,
+                    g: torch.Generator, autocast=None) -> dict[str, torch.Tensor]:
+    cfg = net.cfg
+    dev = batch["x"].device
+    x_raw = batch["x"].float()
+    B, N, _ = x_raw.shape
+    x0 = stats.normalise(x_raw)
+    t = torch.randint(0, schedule.T, (B,), generator=g).to(dev)
+    eps = torch.randn(B, N, FEATURE_DIM, generator=g).to(dev)
+    x_t = schedule.q_sample(x0, t, eps)                                                    # 1.
+    mask = sample_key_masks(B, N, g, tcfg).to(dev)                                         # 2.
+    if cfg.noise_aware:                                                                    # 3.
+        level = torch.rand(B, generator=g) * tcfg.noise_max
+        keys = stats.normalise(perturb_keys(x_raw, batch["offsets"].float(), level.to(dev), g))
+        t_star = cfg.t_star
+    else:
+        keys, t_star = x0, 0
+    imp = imputation_mask(mask, t, t_star, cfg.pin_ends)[..., None].to(x0.dtype)            # 4.
+    x_in = imp * keys + (1 - imp) * x_t
+    keep = (torch.rand(B, generator=g) >= tcfg.p_drop_scene).to(dev) & batch["has_scene"].to(dev)  # 5.
+    bps = batch["bps"].float() * mask[..., None, None].to(torch.float32)
+    ctx = autocast if autocast is not None else torch.autocast(dev.type, enabled=False)
+    with ctx:
+        scene_emb = net.encode_scene(batch["occupancy"])
+        pred = net(x_in, t, mask, bps, batch["shape"].float(), scene_emb, keep.float())
+    pred = pred.float()
+    l_simple = ((pred - x0) ** 2).mean()                                                  # 6.
+    J_pred = fk_joints(stats.denormalise(pred), batch["offsets"].float())
+    J_gt = x_raw[..., SL_JOINTS].reshape(B, N, NUM_JOINTS, 3)
+    l_joints = ((J_pred - J_gt) ** 2).sum(-1).mean()
+    l_vel = (((J_pred[:, 1:] - J_pred[:, :-1]) - (J_gt[:, 1:] - J_gt[:, :-1])) ** 2).sum(-1).mean()
+    loss = l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel
+    return {"loss": loss, "l_simple": l_simple, "l_joints": l_joints, "l_vel": l_vel}
+
+
+# ----------------------------------------------------------------------------------- loop
+class EMA:
+    """Exponential moving average of the weights, decay min(decay, (1 + s) / (10 + s))."""
+
+    def __init__(self, net: torch.nn.Module, decay: float):
+        self.decay = decay
+        self.net = copy.deepcopy(net).eval().requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, net: torch.nn.Module, step: int) -> None:
+        d = min(self.decay, (1 + step) / (10 + step))
+        for e, p in zip(self.net.parameters(), net.parameters()):
+            e.lerp_(p.detach(), 1.0 - d)
+        for e, b in zip(self.net.buffers(), net.buffers()):
+            e.copy_(b)
+
+
+class StepBatchSampler(torch.utils.data.Sampler):
+    """Batches as a function of the step: epoch-wise permutations seeded by (seed, epoch)."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, start_step: int, steps: int):
+        self.n, self.b, self.seed, self.start, self.steps = n, batch_size, seed, start_step, steps
+        self._perms: dict[int, list[int]] = {}
+
+    def _perm(self, e: int) -> list[int]:
+        if e not in self._perms:
+            self._perms = {e: torch.randperm(self.n, generator=torch.Generator().manual_seed(self.seed * 7919 + e)).tolist()}
+        return self._perms[e]
+
+    def batch(self, step: int) -> list[int]:
+        q0 = step * self.b
+        return [self._perm(q // self.n)[q % self.n] for q in range(q0, q0 + self.b)]
+
+    def __iter__(self):
+        for s in range(self.start, self.steps):
+            yield self.batch(s)
+
+    def __len__(self) -> int:
+        return max(0, self.steps - self.start)
+
+
+def pick_device(device=None) -> torch.device:
+    if device is None or device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+def _lr_at(step: int, tcfg: TrainConfig) -> float:
+    f = 1.0
+    if tcfg.warmup_steps and step < tcfg.warmup_steps:
+        f = (step + 1) / tcfg.warmup_steps
+    if tcfg.anneal:
+        f *= max(0.0, 1.0 - step / tcfg.steps)
+    return tcfg.lr * f
+
+
+def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_config: TrainConfig, out_dir,
+          *, resume=None, device=None, progress: bool = True, stats: Stats | None = None) -> dict:
+    """Train (or resume) and write ``out_dir/{checkpoint.pt, model.safetensors, log.jsonl, config.json,
+    stats.json}``. Returns a summary with the logged records. ``model_config=None`` with ``resume``
+    takes the checkpoint's configuration; a differing one raises InputError naming the keys."""
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    dev = pick_device(device)
+    tcfg = train_config
+    step0 = 0
+    ck = None
+    if resume is not None:
+        ck = load_checkpoint(resume)
+        cfg = ck["model_config_obj"]
+        if model_config is not None:
+            compare_configs(resume, cfg, get_config(model_config))
+        stats = ck["stats_obj"]
+        step0 = int(ck["step"])
+        if ck.get("optimizer") is None:
+            raise InputError(resume, "checkpoint has no optimizer state (an inference export?); it can not be resumed")
+    else:
+        if model_config is None:
+            raise ValueError("model_config is required unless resuming")
+        cfg = get_config(model_config)
+        stats = stats or compute_stats(dataset)
+    if getattr(dataset, "window", cfg.window) != cfg.window:
+        raise InputError(None, f"dataset windows have {dataset.window} frames, the model {cfg.window}")
+
+    torch.manual_seed(tcfg.seed)
+    net = SceneMIDenoiser(cfg).to(dev)
+    opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, betas=tcfg.betas, weight_decay=tcfg.weight_decay)
+    ema = EMA(net, tcfg.ema_decay)
+    if ck is not None:
+        load_state(resume, net, ck["model"])
+        load_state(resume, ema.net, ck["ema"] or ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+    ema.net.to(dev)
+    schedule = CosineSchedule(cfg.diffusion_steps)
+
+    use_amp = tcfg.amp and dev.type == "cuda"
+    amp_dtype = torch.bfloat16 if (use_amp and torch.cuda.is_bf16_supported()) else torch.float16
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
+    autocast = torch.autocast(dev.type, dtype=amp_dtype, enabled=use_amp)
+
+    sampler = StepBatchSampler(len(dataset), tcfg.batch_size, tcfg.seed, step0, tcfg.steps)
+    loader = torch.utils.data.DataLoader(dataset, batch_sampler=sampler, collate_fn=collate,
+                                         num_workers=tcfg.num_workers, pin_memory=dev.type == "cuda")
+    write_json(out / "config.json", {"model": cfg.to_dict(), "train": tcfg.to_dict()})
+    write_json(out / "stats.json", stats.to_dict())
+    ckpt_path, log_path = out / "checkpoint.pt", out / "log.jsonl"
+
+    def save(step):
+        save_checkpoint(ckpt_path, model_config=cfg, stats=stats, model_state=net.state_dict(),
+                        ema_state=ema.net.state_dict(), optimizer_state=opt.state_dict(), step=step,
+                        train_config=tcfg.to_dict())
+
+    records: list[dict] = []
+    acc = {"loss": 0.0, "l_simple": 0.0, "l_joints": 0.0, "l_vel": 0.0}
+    n_acc, t_last = 0, time.perf_counter()
+    bar = tqdm(total=tcfg.steps, initial=step0, disable=not progress, desc="train", unit="step", dynamic_ncols=True)
+    net.train()
+    with open(log_path, "a") as logf:
+        for step, batch in enumerate(loader, start=step0):
+            batch = {k: v.to(dev, non_blocking=True) for k, v in batch.items()}
+            for gparam in opt.param_groups:
+                gparam["lr"] = _lr_at(step, tcfg)
+            g = torch.Generator().manual_seed(tcfg.seed * 1_000_003 + step)
+            losses = training_losses(net, schedule, batch, stats, tcfg, g, autocast)
+            opt.zero_grad(set_to_none=True)
+            scaler.scale(losses["loss"]).backward()
+            scaler.unscale_(opt)
+            gnorm = torch.nn.utils.clip_grad_norm_(net.parameters(), tcfg.grad_clip if tcfg.grad_clip > 0 else float("inf"))
+            scaler.step(opt)
+            scaler.update()
+            ema.update(net, step)
+            for k in acc:
+                acc[k] += float(losses[k].detach())
+            n_acc += 1
+            bar.update(1)
+            done = step + 1
+            if done % tcfg.log_every == 0 or done == tcfg.steps:
+                now = time.perf_counter()
+                rec = {"step": done, **{k: v / n_acc for k, v in acc.items()}, "grad_norm": float(gnorm),
+                       "lr": opt.param_groups[0]["lr"], "s_per_step": (now - t_last) / n_acc}
+                logf.write(json.dumps(rec) + "\n")
+                logf.flush()
+                records.append(rec)
+                bar.set_postfix(loss=f"{rec['loss']:.4f}")
+                acc = dict.fromkeys(acc, 0.0)
+                n_acc, t_last = 0, now
+            if done % tcfg.save_every == 0 and done != tcfg.steps:
+                save(done)
+    bar.close()
+    save(max(tcfg.steps, step0))
+    net.eval()
+    bundle = ModelBundle(ema.net, cfg, stats, tcfg.to_dict(), tcfg.steps)
+    export_safetensors(out / "model.safetensors", bundle)
+    return {"steps": tcfg.steps, "start_step": step0, "device": str(dev), "checkpoint": str(ckpt_path),
+            "weights": str(out / "model.safetensors"), "log": str(log_path), "records": records,
+            "bundle": bundle}

@@ -1,0 +1,170 @@
+"""Training: datasets, statistics, masks, noisy keys, overfitting a clip, resuming, and the CLI."""
+import argparse
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from scenemi import rotations as rot
+from scenemi.checkpoint import STD_FLOOR
+from scenemi.cli_model import add_sample_parser, add_train_parser
+from scenemi.errors import InputError
+from scenemi.features import SL_JOINTS, heading_angle
+from scenemi.motion import save_motion
+from scenemi.sampler import inbetween
+from scenemi.scene import Scene
+from scenemi.synthetic import synthetic_motion
+from scenemi.train import (TRAIN_PRESETS, MotionWindowDataset, collate, compute_stats, decode_batched, perturb_keys,
+                           sample_key_masks, train)
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """One intra-op thread: with pytest -n 2 on 2 cores more would oversubscribe them."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def clip():
+    return synthetic_motion(121, seed=1)
+
+
+def test_dataset_windows_and_canonical_frame():
+    motions = [synthetic_motion(121, seed=0), synthetic_motion(200, seed=1, heading=1.0, start=(3, -2)),
+               synthetic_motion(100, seed=2)]
+    box = Scene.from_mesh(trimesh.creation.box(bounds=[[0.5, -0.5, 0.0], [1.5, 0.5, 1.0]]))
+    ds = MotionWindowDataset(motions, scenes=[None, box, None], stride=30)
+    # 121 -> 1 window, 200 -> starts 0, 30, 60, 79 (the tail), 100 -> too short
+    assert len(ds) == 5 and ds.index == [(0, 0), (1, 0), (1, 30), (1, 60), (1, 79)]
+    for i in range(len(ds)):
+        it = ds[i]
+        assert it["x"].shape == (121, 201) and it["x"].dtype == np.float32
+        np.testing.assert_allclose(it["x"][0, :2], 0, atol=1e-6)          # first pelvis above the origin
+        R, tr = decode_batched(torch.from_numpy(it["x"][:1]).double())
+        assert abs(math.degrees(heading_angle(R[0, 0].numpy())) - 90) < 1e-3    # facing +y
+        assert it["occupancy"].shape == (24, 48, 48) and it["bps"].shape == (121, 64, 3)
+        assert bool(it["has_scene"]) == (ds.index[i][0] == 1)
+        assert it["occupancy"].any() == it["bps"].any() == bool(it["has_scene"])
+    b = collate([ds[0], ds[1]])
+    assert b["x"].shape == (2, 121, 201) and b["has_scene"].tolist() == [False, True]
+    with pytest.raises(InputError, match="no complete 121-frame windows"):
+        MotionWindowDataset([synthetic_motion(50)])
+    m = synthetic_motion(130)
+    m.fps = 60.0
+    with pytest.raises(InputError, match="60 fps"):
+        MotionWindowDataset([m])
+
+
+def test_stats_are_floored():
+    ds = MotionWindowDataset([synthetic_motion(121, seed=0, amplitude=0.0)])
+    st = compute_stats(ds)
+    x = ds[0]["x"].astype(np.float64)
+    np.testing.assert_allclose(st.mean, x.mean(0), atol=1e-5)
+    assert st.std.min() == pytest.approx(STD_FLOOR)                      # still joints: floored
+    np.testing.assert_allclose(st.std, np.maximum(x.std(0), STD_FLOOR), rtol=1e-4, atol=1e-6)
+
+
+def test_key_masks():
+    g = torch.Generator().manual_seed(0)
+    tc = TRAIN_PRESETS["paper"]
+    m = sample_key_masks(2000, 121, g, tc)
+    n = m.sum(1)
+    assert n.min() >= 2 and n.max() <= 121
+    prefix = m[:, :60].all(1)
+    ends = m[:, 0] & m[:, -1]
+    assert ends[~prefix].all()                        # random and interval masks keep first and last
+    assert 0.05 < prefix.float().mean() < 0.15        # p_prefix = 0.1
+    k = n[~prefix].float()
+    assert k.mean() > 40                              # k ~ U{2..N} (and some interval masks)
+    one = sample_key_masks(1, 121, torch.Generator().manual_seed(1), tc.replace(p_interval=1.0, p_prefix=0.0, intervals=(15,)))
+    assert torch.nonzero(one[0]).flatten().tolist() == list(range(0, 121, 15))
+
+
+def test_noisy_keys(clip):
+    x = torch.from_numpy(MotionWindowDataset([clip])[0]["x"]).double()[None]
+    off = torch.from_numpy(clip.skeleton.offsets)[None]
+    g = torch.Generator().manual_seed(0)
+    torch.testing.assert_close(perturb_keys(x, off, torch.zeros(1), g), x, rtol=0, atol=1e-6)  # float32 features
+    xn = perturb_keys(x, off, torch.ones(1), g)
+    torch.testing.assert_close(xn[:, [0, -1]], x[:, [0, -1]], rtol=0, atol=0)  # first / last stay clean
+    R, tr = decode_batched(x)
+    Rn, trn = decode_batched(xn)
+    ang = rot.matrix_to_axis_angle(R.transpose(-1, -2) @ Rn).norm(dim=-1)[:, 1:-1]
+    # per-axis sigma 1 degree: the angle of the noise rotation has mean 2 sqrt(2/pi) deg (Maxwell)
+    assert abs(math.degrees(float(ang.mean())) - 2 * math.sqrt(2 / math.pi)) < 0.1
+    assert abs(float((trn - tr)[:, 1:-1].std()) - 0.01) < 0.002
+    J = xn[..., SL_JOINTS].reshape(1, 121, 22, 3)
+    from scenemi.skeleton import forward_kinematics
+
+    torch.testing.assert_close(J, forward_kinematics(Rn, trn, off[:, None])[0])    # joints follow by FK
+
+
+def test_overfit_one_clip_and_reproduce_it(tmp_path, clip):
+    """The tiny configuration (0.33 M parameters, noise-aware, T* = 20) overfits one clip in 300
+    steps: the loss falls more than tenfold (about 60x seen), and sampling from keys every 15
+    frames (50 DDIM steps, w = 2.5) reproduces it (MPJE about 0.025 m seen; bound 0.05 m)."""
+    ds = MotionWindowDataset([clip])
+    res = train(ds, "tiny", TRAIN_PRESETS["tiny"], tmp_path / "run", progress=False, device="cpu")
+    first, last = res["records"][0]["loss"], res["records"][-1]["loss"]
+    assert first / last > 10, (first, last)
+    log = [json.loads(l) for l in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    assert log[-1]["step"] == 300 and set(log[0]) >= {"loss", "l_simple", "l_joints", "l_vel", "lr", "s_per_step"}
+    keys = list(range(0, 121, 15))
+    out = inbetween(clip, keys, model=res["bundle"], steps=50, seed=0)
+    mpje = float(np.linalg.norm(out.joints - clip.joints, axis=-1).mean())
+    assert mpje < 0.05, mpje
+    # the exported weights give the same result
+    out2 = inbetween(clip, keys, model=str(tmp_path / "run" / "model.safetensors"), steps=50, seed=0)
+    np.testing.assert_allclose(out2.joints, out.joints, atol=1e-5)
+
+
+def test_resume_continues_exactly(tmp_path, clip):
+    ds = MotionWindowDataset([clip])
+    tc = TRAIN_PRESETS["tiny"].replace(steps=6, log_every=1)
+    train(ds, "tiny", tc, tmp_path / "a", progress=False, device="cpu")
+    train(ds, "tiny", tc.replace(steps=4), tmp_path / "b", progress=False, device="cpu")
+    train(ds, None, tc, tmp_path / "b", resume=tmp_path / "b" / "checkpoint.pt", progress=False, device="cpu")
+    a = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)
+    b = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)
+    assert a["step"] == b["step"] == 6
+    for k in a["model"]:
+        torch.testing.assert_close(a["model"][k], b["model"][k], rtol=0, atol=0)
+        torch.testing.assert_close(a["ema"][k], b["ema"][k], rtol=0, atol=0)
+    with pytest.raises(InputError, match=r"checkpoint.pt: checkpoint configuration does not match the requested one: .*base_width"):
+        train(ds, "cpu", tc.replace(steps=8), tmp_path / "b", resume=tmp_path / "b" / "checkpoint.pt", progress=False)
+
+
+def test_cli_train_and_sample(tmp_path):
+    m = synthetic_motion(150, seed=4)
+    save_motion(tmp_path / "walk.npz", m)
+    p = argparse.ArgumentParser(prog="scenemi")
+    sub = p.add_subparsers(dest="command", required=True)
+    add_train_parser(sub)
+    add_sample_parser(sub)
+    a = p.parse_args(["train", str(tmp_path), "--out", str(tmp_path / "run"), "--config", "tiny", "--steps", "3",
+                      "--log-every", "1", "--no-progress", "--device", "cpu"])
+    res = a.func(a)
+    json.dumps(res)
+    assert res["steps"] == 3 and res["windows"] == 2 and (tmp_path / "run" / "model.safetensors").is_file()
+    a = p.parse_args(["train", str(tmp_path / "walk.npz"), "--out", str(tmp_path / "run"), "--steps", "4",
+                      "--resume", str(tmp_path / "run" / "checkpoint.pt"), "--no-progress", "--device", "cpu"])
+    res = a.func(a)
+    assert res["start_step"] == 3 and res["steps"] == 4 and res["config"] == "tiny"
+    a = p.parse_args(["sample", "--keyframes", str(tmp_path / "walk.npz"), "--model", str(tmp_path / "run" / "model.safetensors"),
+                      "--out", str(tmp_path / "out.npz"), "--every", "15", "--steps", "3", "--t-star", "0",
+                      "--no-progress", "--device", "cpu"])
+    res = a.func(a)
+    json.dumps(res)
+    assert res["frames"] == 150 and res["keys"] == 11 and res["windows"] == 2 and res["max_key_error_m"] < 1e-5
+    assert (tmp_path / "out.npz").is_file()
+    a = p.parse_args(["sample", "--keyframes", str(tmp_path / "walk.npz"), "--model", str(tmp_path / "run" / "model.safetensors"),
+                      "--out", str(tmp_path / "bad.npz"), "--keys", "3"])
+    with pytest.raises(InputError, match="at least two key frames"):
+        a.func(a)
+    assert not (tmp_path / "bad.npz").exists()
