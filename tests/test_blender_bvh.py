@@ -4,7 +4,6 @@ Runs only where a `blender` executable is on the PATH (Debian: `apt-get install 
 import json
 import shutil
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -18,28 +18,17 @@ from scenemi.errors import InputError
 from scenemi.motion import REQUIRED_KEYS, load_motion
 from scenemi.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS
 from stages import blazepose as bp
-from stages import frames, hmr
+from helpers import astronaut, make_clip
+from stages import hmr
 
-FIXTURES = Path(__file__).parent / "fixtures"
 N_FRAMES = 10
 # the astronaut's nose and shoulders in the 512x512 portrait (px), as BlazePose sees them
 NOSE = (222, 134)
 L_SHOULDER, R_SHOULDER = (305, 254), (110, 240)  # her left shoulder is on the image's right
 
 
-def astronaut() -> np.ndarray:
-    img = cv2.imread(str(FIXTURES / "images" / "astronaut.jpg"), cv2.IMREAD_COLOR)
-    assert img is not None and img.shape == (512, 512, 3)
-    return img
 
 
-def make_clip(folder: Path, images: list[np.ndarray]) -> Path:
-    src = folder / "src"
-    src.mkdir(parents=True)
-    for i, img in enumerate(images):
-        assert cv2.imwrite(str(src / f"{i:04d}.png"), img)
-    frames.run(src, folder / "frames", {})
-    return folder / "frames" / "video.json"
 
 
 def write_intrinsics(path: Path, width: int, height: int, fov_deg: float = 60.0) -> tuple[Path, np.ndarray]:

@@ -20,14 +20,6 @@ from scenemi.synthetic import synthetic_motion
 TINY = CONFIGS["tiny"]
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread: with pytest -n 2 on 2 cores more would oversubscribe them."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 def randomised(cfg=TINY, seed=0) -> ModelBundle:
     """An untrained bundle whose zero-initialised layers are given small random weights, so the

@@ -6,39 +6,26 @@ domain) repeated as a short static clip, extracted by ``stages.frames`` like a r
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
 from scenemi.errors import InputError
-from stages import frames, segment
+from helpers import astronaut, make_clip
+from stages import segment
 
 N_FRAMES = 8
 
 
-def astronaut(fixtures: Path) -> np.ndarray:
-    img = cv2.imread(str(fixtures / "images" / "astronaut.jpg"), cv2.IMREAD_COLOR)
-    assert img is not None and img.shape == (512, 512, 3)
-    return img
 
 
-def make_clip(folder: Path, images: list[np.ndarray]) -> Path:
-    """Write ``images`` as an image-folder input and extract it with stages.frames; returns video.json."""
-    src = folder / "src"
-    src.mkdir(parents=True)
-    for i, img in enumerate(images):
-        assert cv2.imwrite(str(src / f"{i:04d}.png"), img)
-    frames.run(src, folder / "frames", {})
-    return folder / "frames" / "video.json"
 
 
 @pytest.fixture(scope="module")
 def segmented(tmp_path_factory):
-    fixtures = Path(__file__).parent / "fixtures"
     root = tmp_path_factory.mktemp("segment")
-    vj = make_clip(root, [astronaut(fixtures)] * N_FRAMES)
+    vj = make_clip(root, [astronaut()] * N_FRAMES)
     rec = segment.run(vj, root / "segment", {})
     return root, rec
 
@@ -139,7 +126,7 @@ def test_tracks_linked_by_iou_and_main_is_largest_and_longest():
 
 
 def test_missing_frame_fails_and_leaves_nothing(tmp_path, fixtures):
-    vj = make_clip(tmp_path, [astronaut(fixtures)] * 3)
+    vj = make_clip(tmp_path, [astronaut()] * 3)
     (tmp_path / "frames" / "000001.jpg").unlink()
     with pytest.raises(InputError, match="000001.jpg"):
         segment.run(vj, tmp_path / "segment", {})

@@ -21,14 +21,6 @@ from scenemi.train import (TRAIN_PRESETS, MotionWindowDataset, collate, compute_
                            sample_key_masks, train)
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    """One intra-op thread: with pytest -n 2 on 2 cores more would oversubscribe them."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
 
 @pytest.fixture(scope="module")
 def clip():

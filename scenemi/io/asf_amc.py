@@ -417,7 +417,6 @@ def asf_amc_global(asf: ASF, amc: AMC) -> tuple[list[str], list[int], np.ndarray
     scale = asf.metres_per_unit
     col = {c: i for i, c in enumerate(asf.root_order)}
     root_t = np.zeros((T, 3))
-    root_r = np.zeros((T, 3))
     rorder = ""
     for c, i in col.items():
         if c[0] == "T":

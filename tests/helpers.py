@@ -1,0 +1,28 @@
+"""Small builders shared by several test modules (importable: pytest puts tests/ on sys.path)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from stages import frames
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+def astronaut() -> np.ndarray:
+    """The public-domain NASA portrait (512x512, BGR): an upper body for BlazePose."""
+    img = cv2.imread(str(FIXTURES / "images" / "astronaut.jpg"), cv2.IMREAD_COLOR)
+    assert img is not None and img.shape == (512, 512, 3)
+    return img
+
+
+def make_clip(folder: Path, images: list[np.ndarray]) -> Path:
+    """Write ``images`` as an image-folder input and extract it with stages.frames; returns video.json."""
+    src = folder / "src"
+    src.mkdir(parents=True)
+    for i, img in enumerate(images):
+        assert cv2.imwrite(str(src / f"{i:04d}.png"), img)
+    frames.run(src, folder / "frames", {})
+    return folder / "frames" / "video.json"
