@@ -1,0 +1,206 @@
+"""Synthetic rooms: a tiny furniture library built here (OBJ in cm, Y up, + INDEX.tsv), rooms
+around a short walk, a synthetic sit and a squat; no body-furniture intersection, reach,
+support, determinism, the stored form and the library cache."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from scenemi.body import BodyModel
+from scenemi.errors import InputError
+from scenemi.metrics import collision
+from scenemi.retarget import import_motion
+from scenemi.rooms import (OBJ_TO_OBJECT, FurnitureLibrary, RoomSpec, _odd_edges, render_room, room_scene_fn,
+                           synthesize_room, synthetic_sit_motion)
+from scenemi.scene import Scene
+
+FIX = Path(__file__).parent / "fixtures" / "mocap"
+
+
+def _boxes(specs):
+    """Union (as one mesh) of boxes given as (min xyz, max xyz) in the object frame (m, z up)."""
+    parts = []
+    for lo, hi in specs:
+        lo, hi = np.array(lo, float), np.array(hi, float)
+        parts.append(trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2)))
+    return trimesh.util.concatenate(parts)
+
+
+def _legs(w, d, h, t=0.04):
+    return [((x, y, 0.0), (x + t, y + t, h)) for x in (-w / 2, w / 2 - t) for y in (-d / 2, d / 2 - t)]
+
+
+def _write_obj(mesh, path):
+    """Object frame (m, z up, front +y) -> the catalogue's OBJ frame (cm, y up, front +z)."""
+    m = mesh.copy()
+    m.vertices = (np.asarray(m.vertices) @ OBJ_TO_OBJECT) * 100.0        # OBJ_TO_OBJECT is its own inverse
+    m.export(path, file_type="obj")
+
+
+@pytest.fixture(scope="module")
+def library_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("furniture")
+    (root / "models").mkdir()
+    table = _boxes([((-0.4, -0.3, 0.71), (0.4, 0.3, 0.75))] + _legs(0.8, 0.6, 0.71))
+    chair = _boxes([((-0.225, -0.2, 0.38), (0.225, 0.25, 0.42)), ((-0.225, -0.25, 0.38), (0.225, -0.2, 0.90))]
+                   + _legs(0.45, 0.5, 0.38))
+    seat = trimesh.creation.cylinder(radius=0.175, height=0.04,
+                                     transform=trimesh.transformations.translation_matrix((0, 0, 0.58)))
+    stool = trimesh.util.concatenate([seat, _boxes(_legs(0.3, 0.3, 0.56))])
+    _write_obj(table, root / "models" / "table.obj")
+    _write_obj(chair, root / "models" / "chair.obj")
+    _write_obj(stool, root / "models" / "stool.obj")
+    (root / "models" / "broken.obj").write_text("this is not an OBJ file\n")
+    rows = ["id\tname\tcategory\tobj\twidth_cm\tdepth_cm\theight_cm\tcreator",
+            "1\tTable\tLiving room\tmodels/table.obj\t80\t60\t75\ttest",
+            "2\tChair\tLiving room\tmodels/chair.obj\t45\t50\t90\ttest",
+            "3\tStool\tKitchen\tmodels/stool.obj\t35\t35\t60\ttest",
+            "4\tLost chair\tLiving room\tmodels/missing.obj\t45\t50\t90\ttest",
+            "5\tBroken table\tLiving room\tmodels/broken.obj\t80\t60\t75\ttest"]
+    (root / "INDEX.tsv").write_text("\n".join(rows) + "\n")
+    return root
+
+
+@pytest.fixture(scope="module")
+def library(library_dir):
+    return FurnitureLibrary.load(library_dir, max_faces=600, pitch=0.02)
+
+
+@pytest.fixture(scope="module")
+def body():
+    return BodyModel.load()
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return import_motion(FIX / "bandai_walk_excerpt.bvh")
+
+
+@pytest.fixture(scope="module")
+def sit():
+    return synthetic_sit_motion(n_stand=6, n_down=12, n_hold=12)
+
+
+def _verts(m, body):
+    return body.pose(m.local_rotmats, m.transl, m.skeleton)
+
+
+def test_library_load(library):
+    assert [it.id for it in library] == ["1", "2", "3"]
+    assert [it.kind for it in library] == ["table", "chair", "stool"]
+    assert {s[0] for s in library.skipped} == {"4", "5"}
+    for it, size in zip(library, [(0.8, 0.6, 0.75), (0.45, 0.5, 0.9), (0.35, 0.35, 0.6)]):
+        v = it.vertices
+        assert v.dtype == np.float32 and it.faces.shape[1] == 3 and 0 < len(it.faces) <= 600
+        np.testing.assert_allclose(v.max(0) - v.min(0), size, atol=1e-5)      # the catalogue box
+        np.testing.assert_allclose(v.min(0)[2], 0.0, atol=1e-6)                 # on the floor
+        np.testing.assert_allclose((v.max(0) + v.min(0))[:2], 0.0, atol=1e-5)  # centred
+        assert _odd_edges(it.faces) == 0                                        # a closed surface
+        assert it.sdf([[0, 0, size[2] + 0.2]])[0] > 0.1
+    chair = library["2"]
+    back = chair.vertices[chair.vertices[:, 2] > 0.7]
+    assert back[:, 1].mean() < -0.15                                            # front +y, back at -y
+    assert abs(chair.seat_height - 0.42) < 0.03 and abs(library["3"].seat_height - 0.60) < 0.03
+    assert library["1"].seat_height is None and abs(library["1"].top_height - 0.75) < 0.03
+    assert chair.sdf([[0.0, 0.0, 0.40]])[0] < 0                                 # inside the seat slab
+
+
+def test_library_errors(tmp_path):
+    with pytest.raises(InputError, match="INDEX.tsv"):
+        FurnitureLibrary.load(tmp_path)
+    (tmp_path / "INDEX.tsv").write_text("id\tname\tcategory\tobj\twidth_cm\tdepth_cm\theight_cm\n1\tX\tY\tnone.obj\t1\t1\t1\n")
+    with pytest.raises(InputError, match="no usable furniture"):
+        FurnitureLibrary.load(tmp_path)
+
+
+def test_cache_roundtrip(library, tmp_path):
+    library.save(tmp_path / "lib.npz")
+    back = FurnitureLibrary.from_cache(tmp_path / "lib.npz")
+    assert back.fingerprint == library.fingerprint and back.skipped == library.skipped
+    for a, b in zip(library, back):
+        assert a.meta() == b.meta()
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces)
+    with pytest.raises(InputError):
+        FurnitureLibrary.from_cache(tmp_path / "missing.npz")
+
+
+def test_walk_room(library, body, walk):
+    V = _verts(walk, body)
+    spec = synthesize_room(walk, library, 3, body, vertices=V)
+    assert 1 <= len(spec.objects) <= 6 and spec.motion["activity"] == "walk"
+    # no body-furniture (or wall) intersection; at least one object within reach
+    assert collision(V, spec.scene(library, floor=False))["collision_frame_ratio"] == 0.0
+    furniture = spec.scene(library, floor=False, walls=False)
+    _, d = furniture.nearest(V.reshape(-1, 3))
+    assert 0.02 <= d.min() <= 0.6
+    for o, (_, kind, v, f) in zip(spec.objects, spec.parts(library, floor=False, walls=False)):
+        _, d = Scene.from_mesh((v, f)).nearest(V.reshape(-1, 3))
+        assert 0.02 <= d.min() <= 0.65, o                   # clear of the body, within reach
+        assert abs(v[:, 2].min() - 0.001) < 1e-5            # stands on the floor (1 mm above the slab)
+    # the mesh: all parts, a floor slab with its top at z = 0 and four walls around the body
+    parts = spec.parts(library)
+    assert [p[1] for p in parts[len(spec.objects):]] == ["floor"] + ["wall"] * 4
+    floor = parts[len(spec.objects)][2]
+    np.testing.assert_allclose(floor[:, 2].max(), 0.0, atol=1e-9)
+    m = spec.mesh(library)
+    assert len(m.faces) == sum(len(p[3]) for p in parts)
+    room = spec.scene(library)
+    assert (room.sdf(walk.joints[:, 0]) > 0.3).all()        # pelvis inside the room, away from walls
+
+
+def test_determinism_and_json(library, body, walk):
+    V = _verts(walk, body)
+    a = synthesize_room(walk, library, 7, body, vertices=V)
+    b = synthesize_room(walk, library, 7, body, vertices=V)
+    c = synthesize_room(walk, library, 8, body, vertices=V)
+    assert a.to_json() == b.to_json()
+    assert a.to_json() != c.to_json()
+    back = RoomSpec.from_json(a.to_json())
+    assert back == a and len(a.to_json()) < 4000
+    m0, m1 = a.mesh(library), back.mesh(library)
+    assert np.array_equal(m0.vertices, m1.vertices) and np.array_equal(m0.faces, m1.faces)
+
+
+def test_sit_gets_a_seat(library, body, sit):
+    V = _verts(sit, body)
+    spec = synthesize_room(sit, library, 0, body, vertices=V, n_objects=(2, 3))
+    sup = spec.motion["support"]
+    assert spec.motion["activity"] == "sit" and sup["type"] == "seat", sup.get("reason")
+    seat = spec.objects[0]
+    assert seat["role"] == "support" and seat["kind"] in ("chair", "stool")
+    assert collision(V, spec.scene(library, floor=False))["collision_frame_ratio"] == 0.0
+    # a surface under the buttocks, a few cm down: probe a vertical line there
+    furniture = spec.scene(library, floor=False, walls=False)
+    x, y = sup["buttock_xy"]
+    z = np.arange(sup["buttock_z"], 0.0, -0.005)
+    inside = furniture.sdf(np.stack([np.full_like(z, x), np.full_like(z, y), z], 1)) < 0
+    assert inside.any()
+    top = z[np.argmax(inside)]
+    assert 0.005 < sup["buttock_z"] - top < 0.07
+    # and under the pelvis joint of the seated frames
+    pel = sit.joints[sup["frames"][1], 0]
+    zz = np.arange(pel[2], 0.0, -0.01)
+    assert (furniture.sdf(np.stack([np.full_like(zz, pel[0]), np.full_like(zz, pel[1]), zz], 1)) < 0).any()
+
+
+def test_squat_fixture_is_a_crouch(library, body):
+    m = import_motion(FIX / "hdm05_bd_squat1Reps_001_120_excerpt.amc", asf=FIX / "hdm05_bd.asf")
+    V = _verts(m, body)
+    spec = synthesize_room(m, library, 1, body, vertices=V)
+    assert spec.motion["activity"] == "crouch" and spec.motion["support"]["type"] == "none"
+    assert "support" not in [o["role"] for o in spec.objects]
+    assert collision(V, spec.scene(library, floor=False))["collision_frame_ratio"] == 0.0
+
+
+def test_room_scene_fn_and_render(library, body, walk, tmp_path):
+    fn = room_scene_fn(library, body, n_objects=(2, 3), walls=False)
+    s1, s2 = fn(walk, 5), fn(walk, 5)
+    assert isinstance(s1, Scene) and s1.kind == "mesh"
+    q = walk.joints[::10, 0]
+    np.testing.assert_array_equal(s1.sdf(q), s2.sdf(q))
+    spec = fn.spec(walk, 5)
+    assert spec.walls is None and len(spec.parts(library)) == len(spec.objects) + 1
+    png = tmp_path / "room.png"
+    render_room(spec, library, walk.slice(0, 10), png, body, n_bodies=1, dpi=30)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
