@@ -1054,11 +1054,11 @@ def plot_floor(path, contacts: dict, floor: dict, cam2world0: np.ndarray, trajec
     a = ax[0]
     a.scatter(Xw[inl, 0], Xw[inl, 1], s=10, c="tab:green", label=f"inliers ({inl.sum()})")
     a.scatter(Xw[~inl, 0], Xw[~inl, 1], s=14, c="tab:red", marker="x", label=f"outliers ({(~inl).sum()})")
-    if trajectory is not None:
-        tr = np.asarray(trajectory)[:, :3, 3]
+    tr = None if trajectory is None else np.asarray(trajectory)[:, :3, 3]
+    fwd = M[:3, :3] @ np.array([0.0, 0.0, 1.0])  # the optical axis in the world
+    if tr is not None:
         a.plot(tr[:, 0], tr[:, 1], "-", c="tab:blue", lw=1, label="camera path")
     a.plot([0], [0], "^", c="tab:blue", ms=10, label="camera (foot)")
-    fwd = M[:3, :3] @ np.array([0.0, 0.0, 1.0])
     L = max(0.5, 0.15 * float(np.ptp(Xw[:, 1]) if len(Xw) else 1.0))
     a.arrow(0, 0, L * fwd[0], L * fwd[1], head_width=0.05 * L, color="tab:blue")
     a.set_xlabel("world x (m)")
@@ -1072,10 +1072,8 @@ def plot_floor(path, contacts: dict, floor: dict, cam2world0: np.ndarray, trajec
     b.scatter(Xw[inl, 1], Xw[inl, 2], s=10, c="tab:green")
     b.scatter(Xw[~inl, 1], Xw[~inl, 2], s=14, c="tab:red", marker="x")
     b.plot([0], [h], "s", c="tab:blue", ms=9, label=f"camera ({h:.2f} m)")
-    opt = M[:3, :3] @ np.array([0.0, 0.0, 1.0])
-    b.arrow(0, h, 0.6 * opt[1], 0.6 * opt[2], head_width=0.05, color="tab:blue")
-    if trajectory is not None:
-        tr = np.asarray(trajectory)[:, :3, 3]
+    b.arrow(0, h, 0.6 * fwd[1], 0.6 * fwd[2], head_width=0.05, color="tab:blue")
+    if tr is not None:
         b.plot(tr[:, 1], tr[:, 2], "-", c="tab:blue", lw=1)
     b.set_xlabel("world y (m, forward)")
     b.set_ylabel("height z (m)")
