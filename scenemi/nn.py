@@ -41,6 +41,9 @@ from .features import FEATURE_DIM, SHAPE_DIM
 from .scene_features import GRID_SHAPE
 
 
+KEY_PRIORS = ("none", "lerp")
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Everything that fixes a trained SceneMI network (and is stored in its checkpoint)."""
@@ -56,6 +59,10 @@ class ModelConfig:
     t_star: int = 20                    # T*: keys imputed while t >= T* (0-indexed), free below
     noise_aware: bool = True            # trained with noisy keys (l deg / l cm, l ~ U(0, 1))
     pin_ends: bool = True               # first/last frame keys imputed at every step (official code)
+    # "lerp": the network also sees the linear interpolation of the key frames and predicts x0 as
+    # that interpolation plus a residual (a fresh network is exactly key interpolation); "none":
+    # x0 from scratch, as the paper
+    key_prior: str = "none"
     # 1D U-Net
     base_width: int = 64
     dim_mults: tuple = (1, 2, 4)
@@ -90,6 +97,8 @@ class ModelConfig:
             raise ValueError(f"vit_patch={self.vit_patch} must divide the grid {GRID_SHAPE[1:]}")
         if not 0 <= self.t_star < self.diffusion_steps:
             raise ValueError(f"t_star={self.t_star} must be in [0, {self.diffusion_steps})")
+        if self.key_prior not in KEY_PRIORS:
+            raise ValueError(f"key_prior must be one of {KEY_PRIORS}, got {self.key_prior!r}")
         if self.schedule != "cosine":
             raise ValueError(f"only the cosine schedule is implemented, got {self.schedule!r}")
 
@@ -121,14 +130,17 @@ CONFIGS: dict[str, ModelConfig] = {
         vit_dim=1024, vit_depth=6, vit_heads=16, vit_mlp=2048, vit_out=512, vit_dropout=0.1,
     ),
     # What trains on a 2-core CPU: base width 64, multipliers 1-2-4, a small ViT.
+    # It predicts a residual over key interpolation (``key_prior="lerp"``, after the
+    # Delta-interpolator of Oreshkin et al. 2022): a short CPU schedule then starts from a usable
+    # in-betweener instead of from noise.
     "cpu": ModelConfig(
-        name="cpu", base_width=64, dim_mults=(1, 2, 4), embed_dim=128,
+        name="cpu", key_prior="lerp", base_width=64, dim_mults=(1, 2, 4), embed_dim=128,
         bps_hidden=(128,), bps_embed=32,
         vit_dim=128, vit_depth=2, vit_heads=4, vit_mlp=256, vit_out=128, vit_dropout=0.0,
     ),
     # For tests: seconds to overfit a clip.
     "tiny": ModelConfig(
-        name="tiny", base_width=16, dim_mults=(1, 2), embed_dim=64,
+        name="tiny", key_prior="lerp", base_width=16, dim_mults=(1, 2), embed_dim=64,
         bps_hidden=(64,), bps_embed=16,
         vit_dim=32, vit_depth=1, vit_heads=2, vit_mlp=64, vit_out=32, vit_dropout=0.0,
     ),
@@ -144,6 +156,28 @@ def get_config(name_or_cfg) -> ModelConfig:
 
 
 # ----------------------------------------------------------------------------------- blocks
+def key_interpolation(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Linear interpolation along time of the key frames of ``x`` (B, N, D) under ``mask`` (B, N):
+    each frame between keys i < j is ``x_i + (n - i) / (j - i) (x_j - x_i)``; frames before the
+    first key (after the last) hold it; a window without keys gives zeros."""
+    B, N, D = x.shape
+    m = mask.bool()
+    ar = torch.arange(N, device=x.device).expand(B, N)
+    prev = torch.where(m, ar, torch.full_like(ar, -1)).cummax(1).values
+    nxt = torch.where(m, ar, torch.full_like(ar, N)).flip(1).cummin(1).values.flip(1)
+    prev = torch.where(prev < 0, nxt, prev)          # before the first key: the first key
+    nxt = torch.where(nxt >= N, prev, nxt)           # after the last key: the last key
+    any_key = m.any(1, keepdim=True)
+    prev = torch.where(any_key, prev, 0)
+    nxt = torch.where(any_key, nxt, 0)
+    span = (nxt - prev).clamp(min=1)
+    w = ((ar - prev).clamp(min=0) / span).to(x.dtype)
+    w = torch.where(nxt == prev, torch.zeros_like(w), w)
+    xp = torch.gather(x, 1, prev[..., None].expand(B, N, D))
+    xn = torch.gather(x, 1, nxt[..., None].expand(B, N, D))
+    return (xp + w[..., None] * (xn - xp)) * any_key[..., None].to(x.dtype)
+
+
 def sinusoidal_embedding(t: torch.Tensor, dim: int, max_period: float = 10000.0) -> torch.Tensor:
     """(B,) integer steps -> (B, dim) [sin, cos] features (Transformer / DDPM positional encoding)."""
     half = dim // 2
@@ -286,7 +320,7 @@ class SceneMIDenoiser(nn.Module):
         self.scene_encoder = SceneViT(cfg)
         self.scene_proj = nn.Linear(cfg.vit_out, E)
         self.bps_mlp = MLP(NUM_ANCHORS * 3, cfg.bps_hidden, cfg.bps_embed)
-        c_in = FEATURE_DIM + cfg.bps_embed + 1
+        c_in = FEATURE_DIM * (2 if cfg.key_prior == "lerp" else 1) + cfg.bps_embed + 1
         self.unet = TemporalUNet(c_in, FEATURE_DIM, E, cfg.base_width, cfg.dim_mults, cfg.kernel_size, cfg.groups)
 
     def encode_scene(self, occupancy: torch.Tensor) -> torch.Tensor:
@@ -314,10 +348,16 @@ class SceneMIDenoiser(nn.Module):
         if scene_emb is not None:
             cond = cond + self.scene_proj(scene_emb.to(x_t.dtype)) * scene_keep.to(x_t.dtype)[:, None]
         local = self.bps_mlp(bps.reshape(B, N, -1).to(x_t.dtype)) * m[..., None]
-        h = torch.cat([x_t, local, m[..., None]], -1).transpose(1, 2)          # (B, C, N)
+        parts = [x_t, local, m[..., None]]
+        prior = None
+        if cfg.key_prior == "lerp":
+            # the keys are in x_t' (imputed while t >= T*; nearly clean x_t below T*)
+            prior = key_interpolation(x_t, m)
+            parts.insert(1, prior)
+        h = torch.cat(parts, -1).transpose(1, 2)                                # (B, C, N)
         h = F.pad(h, (0, cfg.pad_to - N))
-        out = self.unet(h, cond)[:, :, :N]
-        return out.transpose(1, 2)
+        out = self.unet(h, cond)[:, :, :N].transpose(1, 2)
+        return out if prior is None else prior + out
 
 
 def build_model(cfg) -> SceneMIDenoiser:

@@ -11,7 +11,7 @@ from scenemi.checkpoint import (FORMAT, ModelBundle, Stats, compare_configs, exp
                                 save_checkpoint)
 from scenemi.errors import InputError
 from scenemi.motion import Motion
-from scenemi.nn import CONFIGS, SceneMIDenoiser, parameter_counts
+from scenemi.nn import CONFIGS, ModelConfig, SceneMIDenoiser, key_interpolation, parameter_counts
 from scenemi.sampler import WindowBatch, guided_x0, inbetween, plan_windows, sample_windows
 from scenemi.scene import Scene
 from scenemi.scene_features import NO_SCENE_MESSAGE
@@ -58,6 +58,23 @@ def window_batch(B=3, N=121, seed=0, has_scene=(True, False, True)):
     return WindowBatch(keys, mask, bps, torch.rand(B, 7, generator=g), occ, torch.tensor(has_scene[:B]))
 
 
+def test_key_interpolation():
+    x = torch.zeros(2, 7, 2)
+    mask = torch.zeros(2, 7, dtype=torch.bool)
+    mask[0, [1, 5]] = True
+    x[0, 1], x[0, 5] = torch.tensor([1.0, -2.0]), torch.tensor([5.0, 2.0])
+    x[0, 3] = 100.0                                          # not a key: ignored
+    out = key_interpolation(x, mask)
+    expect = torch.tensor([[1, -2], [1, -2], [2, -1], [3, 0], [4, 1], [5, 2], [5, 2]], dtype=torch.float32)
+    torch.testing.assert_close(out[0], expect)               # held before the first / after the last key
+    assert not out[1].any()                                  # no keys at all: zeros
+    one = torch.zeros(1, 7, dtype=torch.bool)
+    one[0, 4] = True
+    torch.testing.assert_close(key_interpolation(x[:1] + 3.0, one), torch.full((1, 7, 2), 3.0))
+    with pytest.raises(ValueError, match="key_prior"):
+        ModelConfig(key_prior="cubic")
+
+
 def test_parameter_counts():
     counts = {k: parameter_counts(k) for k in CONFIGS}
     for c in counts.values():
@@ -76,7 +93,13 @@ def test_forward_shapes_zero_init_and_padding():
         assert emb.shape == (3, TINY.vit_out)
         out = net(wb.keys, torch.tensor([0, 500, 999]), wb.mask, wb.bps, wb.shape, emb, wb.has_scene.float())
     assert out.shape == (3, 121, 201)
-    assert not out.any()                                      # zero-initialised output conv
+    # zero-initialised output conv: a fresh net is exactly the interpolation of its keys ...
+    torch.testing.assert_close(out, key_interpolation(wb.keys, wb.mask), rtol=0, atol=0)
+    # ... and, without the key prior (the paper's parametrisation), exactly zero
+    plain = SceneMIDenoiser(TINY.replace(key_prior="none")).eval()
+    with torch.no_grad():
+        out = plain(wb.keys, torch.tensor([0, 500, 999]), wb.mask, wb.bps, wb.shape, emb, wb.has_scene.float())
+    assert not out.any()
     with pytest.raises(ValueError, match="longer"):
         net(torch.zeros(1, 129, 201), torch.zeros(1, dtype=torch.long), torch.zeros(1, 129), torch.zeros(1, 129, 64, 3),
             torch.zeros(1, 7), None, torch.zeros(1))
@@ -195,6 +218,7 @@ def test_bad_input(bundle, clip, monkeypatch):
     with pytest.raises(InputError, match="t_star"):
         inbetween(clip, [0, 60], model=bundle, t_star=1000)
     monkeypatch.delenv("SCENEMI_CHECKPOINT", raising=False)
+    monkeypatch.setattr("scenemi.checkpoint.SHIPPED_CHECKPOINT", scenemi.checkpoint.ASSETS / "absent.safetensors")
     with pytest.raises(InputError, match="no SceneMI model"):
         inbetween(clip, [0, 60])
     with pytest.raises(InputError, match="checkpoint not found"):
