@@ -33,7 +33,12 @@ features once (cached in memory by default).
 6. Loss = L_simple (MSE on x0, mean over the N frames and 201 dims; the padding to 128 frames is
    cropped before the loss) + 2.0 L_joints (squared distance of FK joints of the predicted
    rotations and root translation to the ground-truth joints, mean over frames and joints)
-   + 10.0 L_vel (the same on frame-to-frame joint displacements).
+   + 10.0 L_vel (the same on frame-to-frame joint displacements) + ``lambda_foot`` L_foot (MDM's
+   foot-contact loss, Tevet et al. 2023 Sec. 4: the squared displacement of the predicted ankle
+   and toe joints over the steps where the ground-truth foot is planted, i.e. its toe below
+   ``FOOT_HEIGHT_THRESH`` in both frames and slower than ``FOOT_SPEED_THRESH``, the thresholds of
+   the foot-skating metric; mean over steps and the four joints). The paper has no L_foot
+   (``lambda_foot = 0`` in the ``paper`` preset).
 
 **Loop** (:func:`train`): AdamW, gradient clipping, EMA weights (with warm-up), CUDA with mixed
 precision (bf16, or fp16 with a grad scaler) when present, CPU otherwise; every step's randomness
@@ -67,7 +72,8 @@ from .motion import Motion
 from .nn import ModelConfig, SceneMIDenoiser, get_config
 from .scene import Scene
 from .scene_features import bps_features, occupancy_grid, scene_has_geometry
-from .skeleton import NUM_JOINTS, forward_kinematics
+from .metrics import FOOT_HEIGHT_THRESH, FOOT_SPEED_THRESH
+from .skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, forward_kinematics
 
 log = logging.getLogger("scenemi")
 
@@ -201,6 +207,7 @@ class TrainConfig:
     ema_decay: float = 0.9999           # GMD avg_model_beta; warm-up min(decay, (1+s)/(10+s))
     lambda_joints: float = 2.0
     lambda_vel: float = 10.0
+    lambda_foot: float = 0.0            # MDM's foot-contact loss (not in the paper)
     p_drop_scene: float = 0.1
     p_interval: float = 0.3
     intervals: tuple = (3, 5, 10, 15, 20, 30, 60)
@@ -232,8 +239,11 @@ class TrainConfig:
 
 TRAIN_PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
+    # regular key intervals more often than the paper (0.6 vs 0.3): a short schedule spends its
+    # steps on the settings that are evaluated
+    # and a foot-contact loss: planted feet, the first thing a short schedule gets wrong
     "cpu": TrainConfig(steps=200_000, batch_size=32, lr=2e-4, warmup_steps=500, anneal=True, ema_decay=0.999,
-                       log_every=50, save_every=2_000),
+                       log_every=50, save_every=2_000, p_interval=0.6, lambda_foot=50.0),
     # for tests: overfits one clip in 300 steps (about 15 s on 2 cores)
     "tiny": TrainConfig(steps=300, batch_size=4, lr=3e-3, warmup_steps=20, ema_decay=0.99, log_every=20,
                         save_every=1_000_000),
@@ -336,8 +346,21 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
     J_gt = x_raw[..., SL_JOINTS].reshape(B, N, NUM_JOINTS, 3)
     l_joints = ((J_pred - J_gt) ** 2).sum(-1).mean()
     l_vel = (((J_pred[:, 1:] - J_pred[:, :-1]) - (J_gt[:, 1:] - J_gt[:, :-1])) ** 2).sum(-1).mean()
-    loss = l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel
-    return {"loss": loss, "l_simple": l_simple, "l_joints": l_joints, "l_vel": l_vel}
+    l_foot = foot_contact_loss(J_pred, J_gt, 1.0 / net.cfg.fps)
+    loss = l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel + tcfg.lambda_foot * l_foot
+    return {"loss": loss, "l_simple": l_simple, "l_joints": l_joints, "l_vel": l_vel, "l_foot": l_foot}
+
+
+def foot_contact_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, dt: float) -> torch.Tensor:
+    """MDM's L_foot on (B, N, 22, 3) joints: squared displacement of the predicted ankle and toe
+    of each foot over the steps where the true foot is planted (toe low in both frames and slow)."""
+    toe_gt = J_gt[:, :, list(FOOT_JOINTS)]                                             # (B, N, 2, 3)
+    low = toe_gt[..., 2] < FOOT_HEIGHT_THRESH
+    slow = (toe_gt[:, 1:, :, :2] - toe_gt[:, :-1, :, :2]).norm(dim=-1) < FOOT_SPEED_THRESH * dt
+    planted = (low[:, 1:] & low[:, :-1] & slow).to(J_pred.dtype)                          # (B, N-1, 2)
+    foot = J_pred[:, :, list(ANKLE_JOINTS) + list(FOOT_JOINTS)]                           # ankles, toes
+    d2 = ((foot[:, 1:] - foot[:, :-1]) ** 2).sum(-1)                                      # (B, N-1, 4)
+    return (d2 * planted.repeat(1, 1, 2)).mean()
 
 
 # ----------------------------------------------------------------------------------- loop
@@ -455,7 +478,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
                         train_config=tcfg.to_dict())
 
     records: list[dict] = []
-    acc = {"loss": 0.0, "l_simple": 0.0, "l_joints": 0.0, "l_vel": 0.0}
+    acc = {"loss": 0.0, "l_simple": 0.0, "l_joints": 0.0, "l_vel": 0.0, "l_foot": 0.0}
     n_acc, t_last = 0, time.perf_counter()
     bar = tqdm(total=tcfg.steps, initial=step0, disable=not progress, desc="train", unit="step", dynamic_ncols=True)
     net.train()

@@ -9,6 +9,7 @@ import torch
 import trimesh
 
 from scenemi import rotations as rot
+from scenemi.baselines import interpolate
 from scenemi.checkpoint import STD_FLOOR
 from scenemi.cli_model import add_sample_parser, add_train_parser
 from scenemi.errors import InputError
@@ -98,13 +99,13 @@ def test_noisy_keys(clip):
 
 
 def test_overfit_one_clip_and_reproduce_it(tmp_path, clip):
-    """The tiny configuration (0.33 M parameters, noise-aware, T* = 20) overfits one clip in 300
-    steps: the loss falls more than tenfold (about 60x seen), and sampling from keys every 15
-    frames (50 DDIM steps, w = 2.5) reproduces it (MPJE about 0.025 m seen; bound 0.05 m)."""
+    """The tiny configuration (0.35 M parameters, noise-aware, T* = 20, residual over key
+    interpolation) overfits one clip in 300 steps: the loss falls more than threefold, and
+    sampling from keys every 15 frames (50 DDIM steps, w = 2.5) reproduces it (bound 0.05 m)."""
     ds = MotionWindowDataset([clip])
     res = train(ds, "tiny", TRAIN_PRESETS["tiny"], tmp_path / "run", progress=False, device="cpu")
     first, last = res["records"][0]["loss"], res["records"][-1]["loss"]
-    assert first / last > 10, (first, last)
+    assert first / last > 3, (first, last)
     log = [json.loads(l) for l in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
     assert log[-1]["step"] == 300 and set(log[0]) >= {"loss", "l_simple", "l_joints", "l_vel", "lr", "s_per_step"}
     keys = list(range(0, 121, 15))
@@ -114,6 +115,47 @@ def test_overfit_one_clip_and_reproduce_it(tmp_path, clip):
     # the exported weights give the same result
     out2 = inbetween(clip, keys, model=str(tmp_path / "run" / "model.safetensors"), steps=50, seed=0)
     np.testing.assert_allclose(out2.joints, out.joints, atol=1e-5)
+
+
+def test_foot_contact_loss():
+    from scenemi.skeleton import ANKLE_JOINTS, FOOT_JOINTS
+    from scenemi.train import foot_contact_loss
+
+    N = 10
+    gt = torch.zeros(1, N, 22, 3)
+    gt[..., 2] = 1.0                                              # everything high ...
+    gt[:, :, FOOT_JOINTS[0], 2] = 0.02                            # ... but the left toe, planted
+    pred = gt.clone()
+    assert float(foot_contact_loss(pred, gt, 1 / 30)) == 0.0
+    pred[:, :, ANKLE_JOINTS[0], 0] = torch.arange(N) * 0.01       # the left ankle slides 1 cm a frame
+    # 9 steps x 4 joints, one sliding 1 cm each step
+    assert abs(float(foot_contact_loss(pred, gt, 1 / 30)) - 1e-4 / 4) < 1e-9
+    pred = gt.clone()
+    pred[:, :, ANKLE_JOINTS[1], 0] = torch.arange(N) * 0.01       # the right foot is in the air: free
+    assert float(foot_contact_loss(pred, gt, 1 / 30)) == 0.0
+    gt[:, :, FOOT_JOINTS[0], 0] = torch.arange(N) * 0.05          # a truly sliding toe (1.5 m/s) is not planted
+    pred = gt.clone()
+    pred[:, :, ANKLE_JOINTS[0], 0] = torch.arange(N) * 0.01
+    assert float(foot_contact_loss(pred, gt, 1 / 30)) == 0.0
+
+
+def test_keys_select_the_motion(tmp_path):
+    """Trained on two different clips, the model must read its keys to know which one to
+    in-between: memorising a clip (what the one-clip test allows) would not pass. From keys every
+    30 frames of either clip it beats interpolation of the same keys on that clip, and its result
+    lies much nearer that clip than the other."""
+    a = synthetic_motion(121, seed=11, amplitude=0.6)
+    b = synthetic_motion(121, seed=12, amplitude=0.6, heading=0.8)
+    ds = MotionWindowDataset([a, b])
+    tc = TRAIN_PRESETS["tiny"].replace(steps=400, p_interval=0.8)
+    res = train(ds, "tiny", tc, tmp_path / "run", progress=False, device="cpu")
+    keys = list(range(0, 121, 30))
+    err = lambda m, ref: float(np.linalg.norm(m.joints - ref.joints, axis=-1).mean())  # noqa: E731
+    for own, other in ((a, b), (b, a)):
+        out = inbetween(own, keys, model=res["bundle"], steps=50, seed=0)
+        lerp = interpolate(own, keys)
+        assert err(out, own) < 0.8 * err(lerp, own), (err(out, own), err(lerp, own))
+        assert err(out, own) < 0.2 * err(out, other)
 
 
 def test_resume_continues_exactly(tmp_path, clip):
