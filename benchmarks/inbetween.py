@@ -1,7 +1,7 @@
 """In-betweening benchmark: ground truth, slerp interpolation of the keys, SceneMI without scene
 features, SceneMI full; clean and noisy keys at several intervals; the paper's metrics.
 
-    python benchmarks/inbetween.py --corpus CORPUS_DIR --model CKPT [--furniture FURNITURE_DIR]
+    python benchmarks/inbetween.py --corpus CORPUS_DIR [--model CKPT] [--furniture FURNITURE_DIR]
         [--split test] [--windows 24] [--steps 100] [--full-steps-windows 4] [--out results.json]
 
 Windows of 121 frames are cut from the split's clips (non-overlapping, at most ``--windows``,
@@ -13,7 +13,8 @@ disjoint from training's) and the collision metrics. Settings (paper Table 3 and
 
 MPJE is against the clean ground truth. ``--full-steps-windows`` windows are also sampled with
 the full 1000-step sampler, to compare it with the respaced one. Prints a Markdown table and
-writes the numbers to ``--out`` (JSON).
+writes the numbers to ``--out`` (JSON), with the pass/fail of each target of the benchmark's
+issue (``checks``). Windows are sampled in one batch per setting and method.
 """
 from __future__ import annotations
 
@@ -65,60 +66,128 @@ def evaluate(motion: Motion, gt: Motion, keys: np.ndarray, body: BodyModel, scen
                              vertices=verts, scene=scene)
 
 
+def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body) -> list[Motion]:
+    """SceneMI on every window, batched (window i seeded with i: the same result as one by one)."""
+    from scenemi.sampler import inbetween_many, prepare_keys
+
+    seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=i) for i, (k, s) in enumerate(zip(kins, scenes))]
+    return inbetween_many(seqs, bundle, steps=steps, body=body)
+
+
+def checks(summary: dict, steps: int) -> list[dict]:
+    """The targets of the benchmark's issue, each with the numbers it compares."""
+    out = []
+
+    def add(what, ok, detail):
+        out.append({"check": what, "pass": bool(ok), "detail": detail})
+
+    def get(setting, method, key):
+        return summary.get(setting, {}).get(method, {}).get(key)
+
+    for setting, tol_jerk in (("noisy_15", 0.20), ("clean_60", 0.25)):
+        if setting not in summary or "scenemi_no_scene" not in summary[setting]:
+            continue
+        g = lambda m, k: get(setting, m, k)  # noqa: E731
+        sm, gt, li = "scenemi_no_scene", "ground_truth", "interpolation"
+        add(f"{setting}: MPJE-all below interpolation's", g(sm, "mpje_all") < g(li, "mpje_all"),
+            f"{g(sm, 'mpje_all'):.4f} vs {g(li, 'mpje_all'):.4f} m")
+        if setting.startswith("noisy"):
+            add(f"{setting}: MPJE key below the noisy keys' own", g(sm, "mpje_key") < g(li, "mpje_key"),
+                f"{g(sm, 'mpje_key'):.4f} vs {g(li, 'mpje_key'):.4f} m")
+        else:
+            add(f"{setting}: MPJE key below 2 cm", g(sm, "mpje_key") < 0.02, f"{g(sm, 'mpje_key'):.4f} m")
+        add(f"{setting}: foot skating within 0.03 of the ground truth's",
+            abs(g(sm, "foot_skating") - g(gt, "foot_skating")) <= 0.03,
+            f"{g(sm, 'foot_skating'):.3f} vs {g(gt, 'foot_skating'):.3f}")
+        add(f"{setting}: jerk within {tol_jerk:.0%} of the ground truth's",
+            abs(g(sm, "jerk") / g(gt, "jerk") - 1) <= tol_jerk, f"{g(sm, 'jerk'):.3f} vs {g(gt, 'jerk'):.3f} m/s^3")
+    if "noisy_3" in summary and "scenemi_no_scene" in summary["noisy_3"]:
+        v = get("noisy_3", "scenemi_no_scene", "mpje_all")
+        add("noisy_3: MPJE-all below 2 cm", v < 0.02, f"{v:.4f} m")
+    for setting, s in summary.items():
+        if "scenemi" in s and "collision_frame_ratio" in s["scenemi"]:
+            a, b = s["scenemi"]["collision_frame_ratio"], s["scenemi_no_scene"]["collision_frame_ratio"]
+            add(f"{setting}: collision frame ratio lower with scene features", a < b, f"{a:.4f} vs {b:.4f}")
+        full, resp = s.get("scenemi_1000_steps"), s.get(f"scenemi_{steps}_steps_same_windows")
+        if full and resp:
+            worst = {k: abs(resp[k] - full[k]) / max(abs(full[k]), 1e-9) for k in KEYS_REPORTED if k in full}
+            lost = sorted(k for k, r in worst.items() if r > 0.10)
+            add(f"{setting}: {steps} respaced steps within 10% of 1000 steps", not lost,
+                "all metrics" if not lost else "off by more than 10%: " + ", ".join(
+                    f"{k} {resp[k]:.4g} vs {full[k]:.4g}" for k in lost))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--corpus", type=Path, required=True)
-    ap.add_argument("--model", required=True)
-    ap.add_argument("--furniture", type=Path)
+    ap.add_argument("--model", help="a checkpoint (default: the one shipped in the package)")
+    ap.add_argument("--furniture", type=Path, help="a furniture catalogue folder or its cache (.npz)")
     ap.add_argument("--split", default="test")
     ap.add_argument("--windows", type=int, default=24)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--full-steps-windows", type=int, default=4)
     ap.add_argument("--settings", default=",".join(SETTINGS))
+    ap.add_argument("--threads", type=int)
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
 
     from scenemi.checkpoint import load_model
     from scenemi.corpus import load_corpus
-    from scenemi.sampler import inbetween
 
     torch.manual_seed(0)
-    bundle = load_model(args.model)
+    bundle = load_model(args.model) if args.model else load_model(None)
     body = BodyModel.load()
     windows = cut_windows(load_corpus(args.corpus, args.split), args.windows)
     rooms = None
     if args.furniture:
         from scenemi.rooms import FurnitureLibrary, synthesize_room
 
-        lib = FurnitureLibrary.load(args.furniture)
+        lib = (FurnitureLibrary.from_cache(args.furniture) if args.furniture.is_file()
+               else FurnitureLibrary.load(args.furniture))
         rooms = [synthesize_room(w, lib, HELD_OUT_SEED + i, body=body).scene(lib) for i, (_, w) in enumerate(windows)]
 
     results: dict[str, dict[str, list[dict]]] = {}
+    timings: dict[str, float] = {}
     t_all = time.perf_counter()
+    gts = [w for _, w in windows]
+    nfull = min(args.full_steps_windows, len(windows))
     for name in args.settings.split(","):
         interval, level = SETTINGS[name]
         keys = key_frames(interval)
+        kins = [noisy_keys(gt, keys, level, seed=i) if level > 0 else gt for i, gt in enumerate(gts)]
+        runs = {"ground_truth": gts, "interpolation": [interpolate(k, keys) for k in kins]}
+        t0 = time.perf_counter()
+        runs["scenemi_no_scene"] = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body)
+        timings[f"{name}/no_scene"] = time.perf_counter() - t0
+        if rooms:
+            t0 = time.perf_counter()
+            runs["scenemi"] = run_scenemi(bundle, kins, keys, rooms, args.steps, body)
+            timings[f"{name}/scene"] = time.perf_counter() - t0
+        if nfull:
+            main_run = "scenemi" if rooms else "scenemi_no_scene"
+            t0 = time.perf_counter()
+            runs["scenemi_1000_steps"] = run_scenemi(bundle, kins[:nfull], keys, (rooms or [None] * nfull)[:nfull],
+                                                     bundle.config.diffusion_steps, body)
+            timings[f"{name}/1000_steps"] = time.perf_counter() - t0
+            runs[f"scenemi_{args.steps}_steps_same_windows"] = runs[main_run][:nfull]
         res = results.setdefault(name, {})
-        for i, (wid, gt) in enumerate(windows):
-            scene = rooms[i] if rooms else None
-            kin = noisy_keys(gt, keys, level, seed=i) if level > 0 else gt
-            runs = {"ground_truth": gt, "interpolation": interpolate(kin, keys)}
-            runs["scenemi_no_scene"] = inbetween(kin, keys, scene=None, model=bundle, steps=args.steps, seed=i)
-            if scene is not None:
-                runs["scenemi"] = inbetween(kin, keys, scene=scene, model=bundle, steps=args.steps, seed=i)
-            if i < args.full_steps_windows:
-                runs["scenemi_1000_steps"] = inbetween(kin, keys, scene=scene, model=bundle, steps=1000, seed=i)
-                runs[f"scenemi_{args.steps}_steps_same_windows"] = runs["scenemi" if scene is not None else "scenemi_no_scene"]
-            for method, mo in runs.items():
-                res.setdefault(method, []).append({"window": wid, **evaluate(mo, gt, keys, body, scene)})
-            print(f"{name} {i + 1}/{len(windows)} {wid}", flush=True)
+        for method, motions in runs.items():
+            for i, mo in enumerate(motions):
+                scene = rooms[i] if rooms else None
+                res.setdefault(method, []).append({"window": windows[i][0], **evaluate(mo, gts[i], keys, body, scene)})
+        print(f"{name}: {len(gts)} windows, {time.perf_counter() - t_all:.0f} s so far", flush=True)
 
     summary = {name: {method: M.aggregate([{k: v for k, v in r.items() if k != "window"} for r in rows])
                       for method, rows in res.items()} for name, res in results.items()}
-    report = {"machine": f"{platform.machine()}, torch {torch.__version__}", "model": str(args.model),
-              "split": args.split, "windows": len(windows), "steps": args.steps, "rooms": bool(rooms),
-              "constants": M.CONSTANTS, "seconds": round(time.perf_counter() - t_all, 1), "summary": summary,
-              "per_window": results}
+    verdicts = checks(summary, args.steps)
+    report = {"machine": f"{platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}",
+              "model": str(args.model or "shipped"), "split": args.split, "windows": len(windows),
+              "steps": args.steps, "rooms": bool(rooms), "constants": M.CONSTANTS,
+              "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
+              "summary": summary, "checks": verdicts, "per_window": results}
     if args.out:
         args.out.write_text(json.dumps(report, indent=1))
     print(f"\n{len(windows)} windows of {WINDOW} frames, split '{args.split}', {args.steps} respaced steps\n")
@@ -128,6 +197,9 @@ def main() -> None:
         for method, vals in s.items():
             cells = [f"{vals[k]:.4g}" if k in vals else "" for k in KEYS_REPORTED]
             print(f"| {name} | {method} | " + " | ".join(cells) + " |")
+    print()
+    for c in verdicts:
+        print(f"- [{'x' if c['pass'] else ' '}] {c['check']}: {c['detail']}")
 
 
 if __name__ == "__main__":

@@ -33,6 +33,11 @@ from .features import FEATURE_DIM
 from .io.atomic import atomic_path
 from .nn import ModelConfig, SceneMIDenoiser
 
+ASSETS = Path(__file__).parent / "assets"
+# the checkpoint shipped in the package (``scripts/ship_checkpoint.py``; see MANIFEST.json)
+SHIPPED_CHECKPOINT = ASSETS / "scenemi_cpu.safetensors"
+ENV_CHECKPOINT = "SCENEMI_CHECKPOINT"
+
 FORMAT = "scenemi-checkpoint"
 FORMAT_VERSION = 1
 STD_FLOOR = 1e-2
@@ -161,8 +166,18 @@ def save_checkpoint(path, *, model_config: ModelConfig, stats: Stats, model_stat
         torch.save(obj, tmp)
 
 
-def export_safetensors(path, bundle_or_ckpt) -> None:
-    """Write inference weights (``model.*`` + ``stats.*``) with the configs in the metadata."""
+def default_checkpoint() -> Path | None:
+    """``$SCENEMI_CHECKPOINT`` when set, else the shipped checkpoint (None if neither exists)."""
+    env = os.environ.get(ENV_CHECKPOINT)
+    if env:
+        return Path(env)
+    return SHIPPED_CHECKPOINT if SHIPPED_CHECKPOINT.is_file() else None
+
+
+def export_safetensors(path, bundle_or_ckpt, dtype: torch.dtype | None = None, extra_meta: dict | None = None) -> None:
+    """Write inference weights (``model.*`` + ``stats.*``) with the configs in the metadata;
+    ``dtype`` (e.g. float16, half the size) applies to the floating-point weights only (they are
+    loaded back into float32 parameters); ``extra_meta`` adds string metadata."""
     from safetensors.torch import save_file
 
     if isinstance(bundle_or_ckpt, ModelBundle):
@@ -172,11 +187,13 @@ def export_safetensors(path, bundle_or_ckpt) -> None:
         c = bundle_or_ckpt
         state = c["ema"] or c["model"]
         cfg, stats, tcfg, step = c["model_config_obj"], c["stats_obj"], c["train_config"], c["step"]
-    tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in state.items()}
+    cast = lambda v: v.to(dtype) if dtype is not None and v.is_floating_point() else v  # noqa: E731
+    tensors = {f"model.{k}": cast(v.detach().cpu()).contiguous() for k, v in state.items()}
     tensors["stats.mean"] = torch.as_tensor(stats.mean)
     tensors["stats.std"] = torch.as_tensor(stats.std)
     meta = {"format": FORMAT, "format_version": str(FORMAT_VERSION), "scenemi_version": __version__,
-            "model_config": json.dumps(cfg.to_dict()), "train_config": json.dumps(tcfg), "step": str(int(step))}
+            "model_config": json.dumps(cfg.to_dict()), "train_config": json.dumps(tcfg), "step": str(int(step)),
+            **{str(k): str(v) for k, v in (extra_meta or {}).items()}}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
 

@@ -3,7 +3,7 @@
     scenemi train MOTION_OR_DIR ... --out DIR [--config cpu|paper|tiny] [--scene SCENE]
                   [--manifest PAIRS.json] [--steps N] [--batch-size B] [--lr LR] [--resume CKPT]
                   [--device auto|cpu|cuda] [--stride 30] [--seed 0] [--workers 0] [--no-progress]
-    scenemi sample --keyframes K --model CKPT --out OUT [--scene SCENE] [--keys 0,15,30 | --every 15]
+    scenemi sample --keyframes K [--model CKPT] --out OUT [--scene SCENE] [--keys 0,15,30 | --every 15]
                    [--length L] [--steps 100] [--guidance 2.5] [--t-star 20] [--eta E] [--seed 0]
                    [--device auto|cpu|cuda]
 
@@ -131,7 +131,8 @@ def _parse_keys(args, motion) -> list[int] | None:
 def _sample(args) -> dict:
     import numpy as np
 
-    from .checkpoint import load_model
+    from .checkpoint import ENV_CHECKPOINT, default_checkpoint, load_model
+    from .errors import InputError
     from .retarget import export_motion, import_motion
     from .sampler import inbetween
     from .scene import load_scene
@@ -140,7 +141,10 @@ def _sample(args) -> dict:
     motion = import_motion(args.keyframes)
     keys = _parse_keys(args, motion)
     scene = load_scene(args.scene) if args.scene else None
-    bundle = load_model(args.model, device=pick_device(args.device))
+    model = args.model or default_checkpoint()
+    if model is None:
+        raise InputError(None, f"no SceneMI model: pass --model or set {ENV_CHECKPOINT} (this install ships none)")
+    bundle = load_model(model, device=pick_device(args.device))
     t0 = time.perf_counter()
     out = inbetween(motion, keys, scene=scene, model=bundle, length=args.length, steps=args.steps,
                     guidance=args.guidance, t_star=args.t_star, eta=args.eta, seed=args.seed,
@@ -187,7 +191,8 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
 def add_sample_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("sample", help="in-between key frames with a trained SceneMI model")
     p.add_argument("--keyframes", required=True, help="motion file (.npz, .bvh) holding the key poses on its timeline")
-    p.add_argument("--model", required=True, help="checkpoint (.pt or .safetensors)")
+    p.add_argument("--model", help="checkpoint (.pt or .safetensors); default $SCENEMI_CHECKPOINT, else the "
+                                    "checkpoint shipped in the package")
     p.add_argument("--out", required=True, help="output motion (.npz or .bvh)")
     p.add_argument("--scene", help="scene mesh (.ply/.obj/.glb) or SDF (.npz, PROX .json)")
     p.add_argument("--keys", help="comma-separated key frame indices (default: the file's valid frames)")

@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from . import rotations as rot
-from .checkpoint import ModelBundle, load_model
+from .checkpoint import ENV_CHECKPOINT, ModelBundle, default_checkpoint, load_model
 from .diffusion import DDIMSampler
 from .errors import InputError
 from .features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
@@ -52,7 +52,6 @@ from .train import decode_batched, imputation_mask
 log = logging.getLogger("scenemi")
 
 DEFAULT_OVERLAP = 60          # v: frames each window inherits from the previous result
-ENV_CHECKPOINT = "SCENEMI_CHECKPOINT"
 
 
 # ----------------------------------------------------------------------------------- one window
@@ -325,10 +324,11 @@ def _resolve_model(model, device) -> ModelBundle:
     if isinstance(model, ModelBundle):
         return model.to(device) if device is not None else model
     if model is None:
-        model = os.environ.get(ENV_CHECKPOINT)
-        if not model:
+        model = default_checkpoint()
+        if model is None:
             raise InputError(None, f"no SceneMI model: pass model= (a ModelBundle or a checkpoint path) or set "
-                                   f"{ENV_CHECKPOINT}; train one with `scenemi train`")
+                                   f"{ENV_CHECKPOINT}; this install has no shipped checkpoint; train one with "
+                                   f"`scenemi train`")
     if device is None:
         device = "cuda" if torch.cuda.is_available() else "cpu"
     return load_model(model, device=device)
@@ -408,7 +408,7 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         scene: a :class:`Scene`, a scene file, or None. No geometry: the model runs without scene
             (logged, and ``meta['scene'] == 'none'``).
         model: a :class:`ModelBundle`, a checkpoint path (``.pt`` / ``.safetensors``), or None for
-            ``$SCENEMI_CHECKPOINT``.
+            ``$SCENEMI_CHECKPOINT``, else the checkpoint shipped in the package.
         length: frames of the result (default: the motion's length, or the last key + 1).
         steps: sampling steps (1000 = the full schedule); ``eta`` defaults to 0 (DDIM) for fewer
             steps and 1 (ancestral DDPM, the paper's sampler) for all 1000.

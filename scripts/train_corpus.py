@@ -28,7 +28,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int)
     ap.add_argument("--batch-size", type=int)
     ap.add_argument("--lr", type=float)
-    ap.add_argument("--furniture", type=Path)
+    ap.add_argument("--furniture", type=Path, help="a furniture catalogue folder or its cache (.npz)")
     ap.add_argument("--room-fraction", type=float, default=0.5)
     ap.add_argument("--resume", type=Path)
     ap.add_argument("--save-every", type=int)
@@ -42,13 +42,17 @@ def main() -> None:
     if args.furniture:
         from scenemi.rooms import FurnitureLibrary, room_scene_fn
 
-        rooms = room_scene_fn(FurnitureLibrary.load(args.furniture))
+        lib = (FurnitureLibrary.from_cache(args.furniture) if args.furniture.is_file()
+               else FurnitureLibrary.load(args.furniture))
+        rooms = room_scene_fn(lib)
         cut = int(args.room_fraction * 2**32)
 
         def scene_fn(window, seed):  # noqa: F811  (a fraction of the windows, fixed by their seed)
             return rooms(window, seed) if seed < cut else None
 
-    ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn)
+    # items (occupancy, BPS at every frame) are kept: a room costs about 0.3 s to build, and the
+    # key masks, noise and diffusion steps are drawn afresh every step anyway
+    ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=1 << 20)
     stats = None if args.resume else corpus_stats(args.corpus)
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                               save_every=args.save_every)

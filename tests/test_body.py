@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,8 @@ from scenemi.body import DEFAULT_ASSET, BodyModel
 from scenemi.errors import InputError
 from scenemi.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics
 
-ASSETS = Path(__file__).resolve().parents[1] / "scenemi" / "assets"
+ROOT = Path(__file__).resolve().parents[1]
+ASSETS = ROOT / "scenemi" / "assets"
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +46,9 @@ def test_manifest_matches_asset():
         data = (ASSETS / name).read_bytes()
         assert entry["size"] == len(data), name
         assert entry["sha256"] == hashlib.sha256(data).hexdigest(), name
-        assert entry["licence"] and entry["source"] and "build_body_asset.py" in entry["rebuild"]
+        assert entry["licence"] and entry["source"]
+        scripts = re.findall(r"scripts/(\w+\.py)", entry["rebuild"])       # rebuilt by a script here
+        assert scripts and all((ROOT / "scripts" / s).is_file() for s in scripts), (name, entry["rebuild"])
     assert (ASSETS / "body_smpl22.npz").stat().st_size < 1_000_000
     assert (ASSETS / "body_smpl22.png").stat().st_size < 200_000
 
