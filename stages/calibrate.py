@@ -42,6 +42,7 @@ import cv2
 import numpy as np
 
 from pipeline.config import load_config
+from pipeline.formats import read_video_json
 from pipeline.logging import get_logger
 from pipeline.paths import frame_name
 from scenemi import __version__
@@ -132,22 +133,6 @@ def _read_json(path, what: str) -> dict:
     return data
 
 
-def read_video_json(path) -> dict:
-    """``frames/video.json`` with ``width, height, source_width, source_height, n_frames``
-    checked (source size defaults to the frame size)."""
-    v = _read_json(path, "video record")
-    for k in ("width", "height"):
-        if not isinstance(v.get(k), (int, float)) or v[k] <= 0:
-            raise InputError(path, f"'{k}' missing or not a positive number")
-    v.setdefault("source_width", v["width"])
-    v.setdefault("source_height", v["height"])
-    v["source_width"] = v["source_width"] or v["width"]
-    v["source_height"] = v["source_height"] or v["height"]
-    v.setdefault("n_frames", len(v.get("frame_times") or []))
-    v.setdefault("fps", 30.0)
-    return v
-
-
 def find_calibration_file(source) -> Path | None:
     """A calibration file next to the video's source, or None.
 
@@ -198,21 +183,6 @@ def load_calibration(path) -> dict:
     if isinstance(data.get("width"), (int, float)) and isinstance(data.get("height"), (int, float)):
         size = (float(data["width"]), float(data["height"]))
     return {"K": K, "dist": dist, "size": size}
-
-
-def scale_intrinsics(K, from_size, to_size) -> np.ndarray:
-    """K for an image resized from ``from_size`` (w, h) to ``to_size``; pixel centres kept."""
-    K = np.asarray(K, dtype=np.float64).copy()
-    sx = to_size[0] / float(from_size[0])
-    sy = to_size[1] / float(from_size[1])
-    if abs(sx - 1) < 1e-12 and abs(sy - 1) < 1e-12:
-        return K
-    K[0, 0] *= sx
-    K[0, 1] *= sx
-    K[1, 1] *= sy
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return K
 
 
 def _frames_dir(video_json) -> Path:
@@ -363,7 +333,7 @@ def run_intrinsics(video_json, out_json, cfg: dict | None = None, log: logging.L
 
     if cfg.get("intrinsics"):
         i = cfg["intrinsics"]
-        K = scale_intrinsics(geo.intrinsic_matrix(i["fx"], i["fy"], i["cx"], i["cy"]), src_size, (W, H))
+        K = geo.scale_intrinsics(geo.intrinsic_matrix(i["fx"], i["fy"], i["cx"], i["cy"]), src_size, (W, H))
         method = "config"
         log.info("intrinsics from the config (fx %.1f, fy %.1f in source pixels)", i["fx"], i["fy"])
     else:
@@ -376,7 +346,7 @@ def run_intrinsics(video_json, out_json, cfg: dict | None = None, log: logging.L
             calib = find_calibration_file(video.get("source"))
         if calib is not None:
             c = load_calibration(calib)
-            K = scale_intrinsics(c["K"], c["size"] or src_size, (W, H))
+            K = geo.scale_intrinsics(c["K"], c["size"] or src_size, (W, H))
             dist = c["dist"]
             source = os.fspath(calib)
             method = "calibration_file"

@@ -3,7 +3,7 @@
 Output folder (published atomically, see below)::
 
     out_dir/000000.jpg, 000001.jpg, ...   the frames, in time order
-    out_dir/video.json                   the record (see VIDEO_JSON_KEYS)
+    out_dir/video.json                   the record (see pipeline.formats)
     out_dir/preview.jpg                  a 4x2 contact sheet of evenly spaced frames with their times
 
 Frame-rate rule (README "Conventions"), with ``target = cfg["fps"]`` (30 by default) and a
@@ -64,9 +64,6 @@ from scenemi.io.atomic import discard_dir, publish_dir, temp_dir_for, write_json
 PRODUCER = "stages.frames"
 #: Relative tolerance within which a source counts as "at the target rate".
 RATE_TOLERANCE = 0.01
-#: Every key of video.json.
-VIDEO_JSON_KEYS = ("fps", "n_frames", "width", "height", "source", "source_fps", "frame_times",
-                   "source_frame_indices", "kind", "source_width", "source_height", "meta")
 #: Grid of the preview sheet (columns, rows) and the width of one tile in pixels.
 PREVIEW_GRID = (4, 2)
 PREVIEW_TILE_WIDTH = 320

@@ -622,3 +622,18 @@ def world_from_floor(n, d, forward_hint=(0.0, 0.0, 1.0)) -> np.ndarray:
     M[:3, :3] = R
     M[:3, 3] = -R @ origin
     return M
+
+
+def scale_intrinsics(K, from_size, to_size) -> np.ndarray:
+    """K for an image resized from ``from_size`` (w, h) to ``to_size``; pixel centres kept."""
+    K = np.asarray(K, dtype=np.float64).copy()
+    sx = to_size[0] / float(from_size[0])
+    sy = to_size[1] / float(from_size[1])
+    if abs(sx - 1) < 1e-12 and abs(sy - 1) < 1e-12:
+        return K
+    K[0, 0] *= sx
+    K[0, 1] *= sx
+    K[1, 1] *= sy
+    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+    return K

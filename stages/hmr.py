@@ -59,6 +59,7 @@ import cv2
 import numpy as np
 
 from pipeline.config import load_config
+from pipeline.formats import read_video_json
 from pipeline.logging import get_logger, progress
 from pipeline.paths import frame_name
 from scenemi import __version__
@@ -69,7 +70,8 @@ from scenemi.motion import Motion, save_motion
 from scenemi.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 from . import blazepose as bp
-from .segment import iter_frames, read_video_json
+from . import geometry as geo
+from .segment import iter_frames
 
 PRODUCER = "stages.hmr"
 #: BlazePose landmark model file per ``pose_model_complexity``.
@@ -138,13 +140,11 @@ def read_intrinsics(intrinsics_json: str | os.PathLike, width: int, height: int,
         raise InputError(path, f"'K' must be a finite 3x3 matrix with positive focal lengths, got {K.tolist()}")
     w, h = rec.get("width"), rec.get("height")
     if w and h and (int(w), int(h)) != (width, height):
-        sx, sy = width / float(w), height / float(h)
-        K = K.copy()
-        K[0] *= sx
-        K[1] *= sy
+        # the same convention as the intrinsics stage: pixel centres kept
+        K = geo.scale_intrinsics(K, (float(w), float(h)), (width, height))
         if log:
             log.warning("%s: K is for %dx%d images, the frames are %dx%d: scaled by (%.4f, %.4f)",
-                        path, w, h, width, height, sx, sy)
+                        path, w, h, width, height, width / float(w), height / float(h))
     return K
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.formats import read_video_json
 from scenemi.errors import InputError
 from scenemi.motion import Motion, load_motion, save_motion
 from scenemi.retarget import export_bvh
@@ -79,7 +80,7 @@ def to_grid(motion: Motion, frame_times: np.ndarray, fps: float = GRID_FPS) -> M
 def run(motion_cam: str | Path, camera_json: str | Path, video_json: str | Path, out_npz: str | Path,
         out_bvh: str | Path, cfg: dict | None = None, log: logging.Logger | None = None) -> dict:
     log = log or logging.getLogger("stages.raw_motion")
-    video = json.loads(Path(video_json).read_text())
+    video = read_video_json(video_json)
     motion = load_motion(motion_cam)
     if motion.meta.get("frame") != "camera":
         raise InputError(motion_cam, f"expected a camera-frame motion, meta says frame={motion.meta.get('frame')!r}")

@@ -47,7 +47,6 @@ Areas are in pixels; boxes in pixels of the frames, ``x1``/``y1`` exclusive.
 """
 from __future__ import annotations
 
-import json
 import logging
 import os
 import time
@@ -58,6 +57,7 @@ import cv2
 import numpy as np
 
 from pipeline.config import load_config
+from pipeline.formats import read_video_json
 from pipeline.logging import get_logger, progress
 from pipeline.paths import frame_name
 from scenemi import __version__
@@ -90,21 +90,6 @@ OVERLAY_TILE_WIDTH = 480
 # ----------------------------------------------------------------------------------------
 # Inputs
 # ----------------------------------------------------------------------------------------
-
-def read_video_json(video_json: str | os.PathLike) -> dict:
-    """``frames/video.json`` as a dict, checked (fps, n_frames, width, height)."""
-    path = Path(video_json)
-    try:
-        rec = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(path, "no such file (run the frames stage first)") from None
-    except (OSError, ValueError) as e:
-        raise InputError(path, f"not a readable video.json ({e})") from None
-    for k in ("n_frames", "width", "height"):
-        if not isinstance(rec.get(k), int) or rec[k] <= 0:
-            raise InputError(path, f"'{k}' missing or not a positive integer")
-    return rec
-
 
 def iter_frames(frames_dir: Path, n: int, indices=None, transform=None):
     """Yield ``(index, BGR image or transform(image))`` reading one frame ahead in a thread."""

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from pipeline.formats import VIDEO_JSON_KEYS
 from pipeline.logging import progress
 from scenemi.errors import InputError
 from stages import frames
@@ -203,7 +204,7 @@ def test_video_json_record_and_preview(tmp_path):
     rec = frames.run(src, out, {"max_frames": 12, "resize_max": 80, "jpeg_quality": 80})
     on_disk = json.loads((out / "video.json").read_text())
     assert on_disk == rec
-    assert set(rec) == set(frames.VIDEO_JSON_KEYS)
+    assert set(rec) == set(VIDEO_JSON_KEYS)
     assert rec["kind"] == "video" and rec["source"] == str(src)
     assert (rec["width"], rec["height"]) == (80, 60) and (rec["source_width"], rec["source_height"]) == (160, 120)
     assert rec["n_frames"] == 12 == len(rec["frame_times"]) == len(rec["source_frame_indices"]) == len(written(out))

@@ -19,7 +19,7 @@ from scenemi.motion import REQUIRED_KEYS, load_motion
 from scenemi.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS
 from stages import blazepose as bp
 from helpers import astronaut, make_clip
-from stages import hmr
+from stages import geometry, hmr
 
 N_FRAMES = 10
 # the astronaut's nose and shoulders in the 512x512 portrait (px), as BlazePose sees them
@@ -147,7 +147,10 @@ def test_pnp_recovers_a_known_pose(rng):
 def test_intrinsics_scaled_to_the_frames(tmp_path):
     p, K = write_intrinsics(tmp_path / "i.json", 1024, 1024)
     K2 = hmr.read_intrinsics(p, 512, 512)
-    np.testing.assert_allclose(K2, np.diag([0.5, 0.5, 1]) @ K)
+    # focal lengths halve; pixel centres are kept (c' = (c + 0.5) s - 0.5), as the intrinsics stage does
+    np.testing.assert_allclose(K2[[0, 1], [0, 1]], 0.5 * K[[0, 1], [0, 1]])
+    np.testing.assert_allclose(K2[:2, 2], (K[:2, 2] + 0.5) * 0.5 - 0.5)
+    np.testing.assert_allclose(K2, geometry.scale_intrinsics(K, (1024, 1024), (512, 512)))
     (tmp_path / "bad.json").write_text(json.dumps({"K": [[1, 0], [0, 1]]}))
     with pytest.raises(InputError, match="3x3"):
         hmr.read_intrinsics(tmp_path / "bad.json", 512, 512)

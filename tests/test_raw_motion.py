@@ -48,7 +48,8 @@ def test_run_writes_world_npz_and_bvh(rng, tmp_path):
     M = np.eye(4)
     M[2, 3] = 1.0
     (tmp_path / "camera.json").write_text(json.dumps({"cam2world": M.tolist()}))
-    (tmp_path / "video.json").write_text(json.dumps({"frame_times": (np.arange(4) / 30).tolist()}))
+    (tmp_path / "video.json").write_text(json.dumps({"fps": 30.0, "n_frames": 4, "width": 64, "height": 48,
+                                                     "frame_times": (np.arange(4) / 30).tolist()}))
     s = raw_motion.run(tmp_path / "cam.npz", tmp_path / "camera.json", tmp_path / "video.json",
                        tmp_path / "raw.npz", tmp_path / "raw.bvh")
     w = load_motion(tmp_path / "raw.npz")
