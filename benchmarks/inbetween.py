@@ -6,7 +6,8 @@ features, SceneMI full; clean and noisy keys at several intervals; the paper's m
 
 Windows of 121 frames are cut from the split's clips (non-overlapping, at most ``--windows``,
 spread over the clips). With ``--furniture`` each window gets a held-out synthetic room (seeds
-disjoint from training's) and the collision metrics. Settings (paper Table 3 and ours):
+disjoint from training's) and the collision metrics, counted against the furniture and walls
+(the model sees the whole room, floor included). Settings (paper Table 3 and ours):
 
     clean_60   clean keys every 60 frames        clean_15   clean keys every 15 frames
     noisy_3    noisy keys (l = 1) every 3 frames  noisy_15   noisy keys (l = 1) every 15 frames
@@ -64,6 +65,61 @@ def evaluate(motion: Motion, gt: Motion, keys: np.ndarray, body: BodyModel, scen
         verts = np.asarray(body.pose(motion.local_rotmats, motion.transl, motion.skeleton))
     return M.compute_metrics(motion.joints, motion.fps, reference=gt.joints, key_frames=keys,
                              vertices=verts, scene=scene)
+
+
+def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], keys: np.ndarray) -> None:
+    """One window, three panels: the left toe's height and its horizontal speed over time (the
+    foot-skating metric's thresholds dashed, key frames dotted) and side views of the bodies
+    every 20 frames, ground truth in grey."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from scenemi.skeleton import FOOT_JOINTS, PARENTS
+
+    colors = {"ground_truth": "0.45", "interpolation": "tab:orange", "scenemi_no_scene": "tab:blue",
+              "scenemi": "tab:green"}
+    fps = gt.fps
+    toe = FOOT_JOINTS[0]
+    fig, ax = plt.subplots(1, 3, figsize=(16, 4.2), gridspec_kw={"width_ratios": [1, 1, 1.6]})
+    t = np.arange(len(gt))
+    for name, m in {"ground_truth": gt, **runs}.items():
+        j = m.joints
+        ax[0].plot(t, j[:, toe, 2], color=colors.get(name), label=name, lw=1.4)
+        speed = np.linalg.norm(np.diff(j[:, toe, :2], axis=0), axis=-1) * fps
+        ax[1].plot(t[1:], speed, color=colors.get(name), lw=1.2)
+    ax[0].axhline(M.FOOT_HEIGHT_THRESH, ls="--", color="k", lw=0.8)
+    ax[1].axhline(M.FOOT_SPEED_THRESH, ls="--", color="k", lw=0.8)
+    for a in ax[:2]:
+        for k in keys:
+            a.axvline(k, ls=":", color="0.7", lw=0.7)
+        a.set_xlabel("frame (30 fps)")
+    ax[0].set_ylabel("left toe height (m)")
+    ax[1].set_ylabel("left toe horizontal speed (m/s)")
+    ax[1].set_ylim(0, 4)
+    ax[0].legend(fontsize=8)
+    # side view: along the window's main direction of travel
+    p = gt.joints[:, 0, :2]
+    d = p[-1] - p[0]
+    d = d / (np.linalg.norm(d) + 1e-9) if np.linalg.norm(d) > 0.2 else np.array([1.0, 0.0])
+    for name, m in {"ground_truth": gt, **{k: v for k, v in runs.items() if k != "interpolation"}}.items():
+        for f in range(0, len(m), 20):
+            j = m.joints[f]
+            u = (j[:, :2] - p[0]) @ d
+            for c, par in enumerate(PARENTS):
+                if par >= 0:
+                    ax[2].plot([u[c], u[par]], [j[c, 2], j[par, 2]], color=colors.get(name), lw=1.6 if name != "ground_truth" else 3,
+                               alpha=0.9 if name != "ground_truth" else 0.5, solid_capstyle="round")
+    ax[2].axhline(0, color="k", lw=0.8)
+    ax[2].set_aspect("equal")
+    ax[2].set_xlabel("along the path (m)")
+    ax[2].set_ylabel("height (m)")
+    ax[2].set_title("every 20 frames; ground truth thick grey", fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
 
 
 def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body) -> list[Motion]:
@@ -129,6 +185,8 @@ def main() -> None:
     ap.add_argument("--full-steps-windows", type=int, default=4)
     ap.add_argument("--settings", default=",".join(SETTINGS))
     ap.add_argument("--threads", type=int)
+    ap.add_argument("--figures", type=Path, help="write one PNG per setting (the first window) into this folder")
+    ap.add_argument("--figure-window", type=int, default=0, help="which window the figures show")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     if args.threads:
@@ -147,7 +205,11 @@ def main() -> None:
 
         lib = (FurnitureLibrary.from_cache(args.furniture) if args.furniture.is_file()
                else FurnitureLibrary.load(args.furniture))
-        rooms = [synthesize_room(w, lib, HELD_OUT_SEED + i, body=body).scene(lib) for i, (_, w) in enumerate(windows)]
+        specs = [synthesize_room(w, lib, HELD_OUT_SEED + i, body=body) for i, (_, w) in enumerate(windows)]
+        rooms = [sp.scene(lib) for sp in specs]
+        # collisions are counted against furniture and walls: real mocap soles sit a few mm under
+        # z = 0, so the floor would flag most stance frames of the ground truth itself
+        furniture = [sp.scene(lib, floor=False) for sp in specs]
 
     results: dict[str, dict[str, list[dict]]] = {}
     timings: dict[str, float] = {}
@@ -173,10 +235,24 @@ def main() -> None:
                                                      bundle.config.diffusion_steps, body)
             timings[f"{name}/1000_steps"] = time.perf_counter() - t0
             runs[f"scenemi_{args.steps}_steps_same_windows"] = runs[main_run][:nfull]
+        if args.figures:
+            args.figures.mkdir(parents=True, exist_ok=True)
+            i = min(args.figure_window, len(gts) - 1)
+            plot_example(args.figures / f"inbetween_{name}.png",
+                         f"{name}: keys every {interval} frames, noise l = {level:g}; test window {windows[i][0]}",
+                         gts[i], {k: v[i] for k, v in runs.items() if k in ("interpolation", "scenemi_no_scene", "scenemi")},
+                         keys)
+        if args.figures and rooms:
+            from scenemi.rooms import render_room
+
+            i = min(args.figure_window, len(gts) - 1)
+            for method in ("scenemi", "scenemi_no_scene"):
+                render_room(specs[i], lib, runs[method][i], args.figures / f"room_{name}_{method}.png", body,
+                            title=f"{method}, {name}, held-out room, test window {windows[i][0]}")
         res = results.setdefault(name, {})
         for method, motions in runs.items():
             for i, mo in enumerate(motions):
-                scene = rooms[i] if rooms else None
+                scene = furniture[i] if rooms else None
                 res.setdefault(method, []).append({"window": windows[i][0], **evaluate(mo, gts[i], keys, body, scene)})
         print(f"{name}: {len(gts)} windows, {time.perf_counter() - t_all:.0f} s so far", flush=True)
 
