@@ -122,11 +122,13 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
     plt.close(fig)
 
 
-def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body) -> list[Motion]:
-    """SceneMI on every window, batched (window i seeded with i: the same result as one by one)."""
+def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body, seeds=None) -> list[Motion]:
+    """SceneMI on every window, batched (window i seeded with seeds[i], default i: the same result
+    as one by one)."""
     from scenemi.sampler import inbetween_many, prepare_keys
 
-    seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=i) for i, (k, s) in enumerate(zip(kins, scenes))]
+    seeds = range(len(kins)) if seeds is None else seeds
+    seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=int(i)) for i, k, s in zip(seeds, kins, scenes)]
     return inbetween_many(seqs, bundle, steps=steps, body=body)
 
 
@@ -182,7 +184,8 @@ def main() -> None:
     ap.add_argument("--split", default="test")
     ap.add_argument("--windows", type=int, default=24)
     ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--full-steps-windows", type=int, default=4)
+    ap.add_argument("--full-steps-windows", type=int, default=4, help="windows (spread over the list) also "
+                                                                        "sampled with all 1000 steps")
     ap.add_argument("--settings", default=",".join(SETTINGS))
     ap.add_argument("--threads", type=int)
     ap.add_argument("--figures", type=Path, help="write one PNG per setting (the first window) into this folder")
@@ -216,6 +219,7 @@ def main() -> None:
     t_all = time.perf_counter()
     gts = [w for _, w in windows]
     nfull = min(args.full_steps_windows, len(windows))
+    full_idx = np.unique(np.linspace(0, len(windows) - 1, nfull).round().astype(int)) if nfull else []
     for name in args.settings.split(","):
         interval, level = SETTINGS[name]
         keys = key_frames(interval)
@@ -231,10 +235,12 @@ def main() -> None:
         if nfull:
             main_run = "scenemi" if rooms else "scenemi_no_scene"
             t0 = time.perf_counter()
-            runs["scenemi_1000_steps"] = run_scenemi(bundle, kins[:nfull], keys, (rooms or [None] * nfull)[:nfull],
-                                                     bundle.config.diffusion_steps, body)
+            full = run_scenemi(bundle, [kins[i] for i in full_idx], keys,
+                               [rooms[i] if rooms else None for i in full_idx], bundle.config.diffusion_steps, body,
+                               seeds=full_idx)
             timings[f"{name}/1000_steps"] = time.perf_counter() - t0
-            runs[f"scenemi_{args.steps}_steps_same_windows"] = runs[main_run][:nfull]
+            runs["scenemi_1000_steps"] = dict(zip(full_idx.tolist(), full))
+            runs[f"scenemi_{args.steps}_steps_same_windows"] = {i: runs[main_run][i] for i in full_idx.tolist()}
         if args.figures:
             args.figures.mkdir(parents=True, exist_ok=True)
             i = min(args.figure_window, len(gts) - 1)
@@ -251,7 +257,7 @@ def main() -> None:
                             title=f"{method}, {name}, held-out room, test window {windows[i][0]}")
         res = results.setdefault(name, {})
         for method, motions in runs.items():
-            for i, mo in enumerate(motions):
+            for i, mo in (motions.items() if isinstance(motions, dict) else enumerate(motions)):
                 scene = furniture[i] if rooms else None
                 res.setdefault(method, []).append({"window": windows[i][0], **evaluate(mo, gts[i], keys, body, scene)})
         print(f"{name}: {len(gts)} windows, {time.perf_counter() - t_all:.0f} s so far", flush=True)
