@@ -1,0 +1,72 @@
+"""The SceneMI checkpoint shipped in the package: it loads, is the default model, and in-betweens
+real mocap: 4 s of a Bandai walk from the corpus's test split (never trained on)."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenemi import metrics as M
+from scenemi.baselines import interpolate, noisy_keys
+from scenemi.checkpoint import ASSETS, SHIPPED_CHECKPOINT, default_checkpoint, load_model
+from scenemi.retarget import import_motion
+from scenemi.sampler import inbetween
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return load_model(SHIPPED_CHECKPOINT)
+
+
+@pytest.fixture(scope="module")
+def walk():
+    m = import_motion(FIXTURES / "mocap" / "bandai_walk_normal_125.bvh")
+    return m.slice(0, 121)
+
+
+def test_shipped_checkpoint_and_card(shipped, monkeypatch):
+    assert SHIPPED_CHECKPOINT.stat().st_size < 50e6
+    assert shipped.config.name == "cpu" and shipped.step >= 1000
+    entry = json.loads((ASSETS / "MANIFEST.json").read_text())["assets"][SHIPPED_CHECKPOINT.name]
+    assert "CC BY-NC" in entry["licence"] and "train_corpus.py" in entry["rebuild"]
+    card = (ASSETS / "scenemi_cpu.md").read_text()
+    assert "## Data" in card and "## Licence" in card and f"{shipped.step:,} steps" in card
+    monkeypatch.delenv("SCENEMI_CHECKPOINT", raising=False)
+    assert default_checkpoint() == SHIPPED_CHECKPOINT
+
+
+def test_shipped_model_inbetweens_real_mocap(shipped, walk):
+    keys = np.arange(0, 121, 15)                                   # 0, 15, ..., 120
+    kin = noisy_keys(walk, keys, 1.0, seed=0)
+    out = inbetween(kin, keys, model=shipped, steps=20, seed=0)
+    assert len(out) == 121 and np.isfinite(out.joints).all()
+    err = lambda m: float(np.linalg.norm(m.joints - walk.joints, axis=-1).mean())  # noqa: E731
+    lerp = interpolate(kin, keys)
+    # from noisy keys every 15 frames: nearer the truth than interpolation of the same keys
+    # (3.1 vs 5.6 cm seen), keys within 3 cm (2.1 seen)
+    assert err(out) < 0.8 * err(lerp), (err(out), err(lerp))
+    assert M.mpje_key(out.joints, walk.joints, keys) < 0.03
+    # and it steps like the real walk instead of gliding: feet planted (skating 0.11 vs 0.83 seen),
+    # jerk within 50% of the truth's (151 vs 119 m/s^3 seen)
+    fs_out, fs_lerp = M.foot_skating(out.joints, 30.0), M.foot_skating(lerp.joints, 30.0)
+    assert fs_out < 0.5 * fs_lerp, (fs_out, fs_lerp)
+    j_gt, j_out = M.jerk(walk.joints, 30.0), M.jerk(out.joints, 30.0)
+    assert abs(j_out / j_gt - 1) < 0.5, (j_out, j_gt)
+
+
+def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
+    import argparse
+
+    from scenemi.cli_model import add_sample_parser
+
+    monkeypatch.delenv("SCENEMI_CHECKPOINT", raising=False)
+    p = argparse.ArgumentParser(prog="scenemi")
+    add_sample_parser(p.add_subparsers(dest="command", required=True))
+    a = p.parse_args(["sample", "--keyframes", str(fixtures / "mocap" / "bandai_walk_normal_125.bvh"), "--every", "15",
+                      "--out", str(tmp_path / "walk.bvh"), "--steps", "10", "--t-star", "0", "--no-progress",
+                      "--device", "cpu"])
+    res = a.func(a)
+    assert res["frames"] == 125 and res["keys"] == 10 and res["max_key_error_m"] < 1e-4   # T* = 0: keys met
+    assert (tmp_path / "walk.bvh").read_text().startswith("HIERARCHY")
