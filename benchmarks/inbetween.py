@@ -195,11 +195,14 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    from scenemi.checkpoint import load_model
+    from scenemi.checkpoint import default_checkpoint, load_model
     from scenemi.corpus import load_corpus
 
     torch.manual_seed(0)
-    bundle = load_model(args.model) if args.model else load_model(None)
+    model = args.model or default_checkpoint()
+    if model is None:
+        raise SystemExit("no model: pass --model (this install ships no checkpoint)")
+    bundle = load_model(model)
     body = BodyModel.load()
     windows = cut_windows(load_corpus(args.corpus, args.split), args.windows)
     rooms = None
@@ -266,7 +269,7 @@ def main() -> None:
                       for method, rows in res.items()} for name, res in results.items()}
     verdicts = checks(summary, args.steps)
     report = {"machine": f"{platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}",
-              "model": str(args.model or "shipped"), "split": args.split, "windows": len(windows),
+              "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "windows": len(windows),
               "steps": args.steps, "rooms": bool(rooms), "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
               "summary": summary, "checks": verdicts, "per_window": results}
