@@ -1,7 +1,7 @@
 """``scenemi train`` and ``scenemi sample``: the command-line side of the SceneMI model.
 
     scenemi train MOTION_OR_DIR ... --out DIR [--config cpu|paper|tiny] [--scene SCENE]
-                  [--manifest PAIRS.json] [--steps N] [--batch-size B] [--lr LR] [--resume CKPT]
+                  [--manifest PAIRS.json] [--steps N] [--batch-size B] [--lr LR] [--resume CKPT | --init WEIGHTS]
                   [--device auto|cpu|cuda] [--stride 30] [--seed 0] [--workers 0] [--no-progress]
     scenemi sample --keyframes K [--model CKPT] --out OUT [--scene SCENE] [--keys 0,15,30 | --every 15]
                    [--length L] [--steps 100] [--guidance 2.5] [--t-star 20] [--eta E] [--seed 0]
@@ -82,7 +82,11 @@ def _train(args) -> dict:
     from .train import TRAIN_PRESETS, MotionWindowDataset, TrainConfig, train
 
     motions, scenes = _load_pairs(args)
-    if args.resume and not args.config:          # continue with the checkpoint's own configurations
+    if args.init and not args.config:            # start from the weights' own configuration
+        ck = load_checkpoint(args.init)
+        model_cfg, window, preset = None, ck["model_config_obj"].window, ck["model_config_obj"].name
+        base = TRAIN_PRESETS.get(preset, TRAIN_PRESETS["cpu"])
+    elif args.resume and not args.config:        # continue with the checkpoint's own configurations
         ck = load_checkpoint(args.resume)
         model_cfg, window, preset = None, ck["model_config_obj"].window, ck["model_config_obj"].name
         try:
@@ -99,7 +103,7 @@ def _train(args) -> dict:
                         log_every=args.log_every, save_every=args.save_every, num_workers=args.workers)
     ds = MotionWindowDataset(motions, scenes, window=window, stride=args.stride)
     t0 = time.perf_counter()
-    res = train(ds, model_cfg, tcfg, args.out, resume=args.resume, device=args.device,
+    res = train(ds, model_cfg, tcfg, args.out, resume=args.resume, init=args.init, device=args.device,
                 progress=not args.no_progress)
     res.pop("bundle", None)
     recs = res.pop("records")
@@ -182,6 +186,8 @@ def add_train_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--save-every", type=int)
     p.add_argument("--workers", type=int, help="data-loader worker processes (default 0)")
     p.add_argument("--resume", help="resume from this checkpoint.pt (its configuration unless --config)")
+    p.add_argument("--init", help="start a new run from these weights (.pt or .safetensors, e.g. the shipped "
+                                  "scenemi/assets/scenemi_cpu.safetensors) with a fresh optimizer: fine-tuning")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda[:N]")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_train)

@@ -420,10 +420,13 @@ def _lr_at(step: int, tcfg: TrainConfig) -> float:
 
 
 def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_config: TrainConfig, out_dir,
-          *, resume=None, device=None, progress: bool = True, stats: Stats | None = None) -> dict:
+          *, resume=None, init=None, device=None, progress: bool = True, stats: Stats | None = None) -> dict:
     """Train (or resume) and write ``out_dir/{checkpoint.pt, model.safetensors, log.jsonl, config.json,
     stats.json}``. Returns a summary with the logged records. ``model_config=None`` with ``resume``
-    takes the checkpoint's configuration; a differing one raises InputError naming the keys."""
+    takes the checkpoint's configuration; a differing one raises InputError naming the keys.
+    ``init`` (a ``.pt`` or ``.safetensors``, e.g. the shipped checkpoint) starts a new run from its
+    weights, configuration and statistics with a fresh optimizer: fine-tuning, or continuing a run
+    whose optimizer state is gone."""
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
@@ -432,6 +435,14 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     tcfg = train_config
     step0 = 0
     ck = None
+    if resume is not None and init is not None:
+        raise ValueError("resume and init are exclusive: resume continues a run, init starts one from weights")
+    init_ck = None
+    if init is not None:
+        init_ck = load_checkpoint(init)
+        if model_config is not None:
+            compare_configs(init, init_ck["model_config_obj"], get_config(model_config))
+        model_config, stats = init_ck["model_config_obj"], init_ck["stats_obj"]
     if resume is not None:
         ck = load_checkpoint(resume)
         cfg = ck["model_config_obj"]
@@ -453,6 +464,9 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     net = SceneMIDenoiser(cfg).to(dev)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, betas=tcfg.betas, weight_decay=tcfg.weight_decay)
     ema = EMA(net, tcfg.ema_decay)
+    if init_ck is not None:
+        load_state(init, net, init_ck["model"])
+        load_state(init, ema.net, init_ck["ema"] or init_ck["model"])
     if ck is not None:
         load_state(resume, net, ck["model"])
         load_state(resume, ema.net, ck["ema"] or ck["model"])

@@ -2,7 +2,7 @@
 
     python scripts/train_corpus.py CORPUS_DIR --out runs/cpu [--config cpu] [--steps 20000]
         [--furniture FURNITURE_DIR] [--room-fraction 0.5] [--resume runs/cpu/checkpoint.pt]
-        [--threads N]
+        [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors]
 
 With ``--furniture`` a ``--room-fraction`` of the training windows (chosen by their seed, so the
 same windows every epoch) get a deterministic synthetic room from ``scenemi.rooms``; the others
@@ -30,7 +30,9 @@ def main() -> None:
     ap.add_argument("--lr", type=float)
     ap.add_argument("--furniture", type=Path, help="a furniture catalogue folder or its cache (.npz)")
     ap.add_argument("--room-fraction", type=float, default=0.5)
-    ap.add_argument("--resume", type=Path)
+    ap.add_argument("--resume", type=Path, help="continue a run from its checkpoint.pt")
+    ap.add_argument("--init", type=Path, help="start from these weights (e.g. scenemi/assets/scenemi_cpu.safetensors) "
+                                              "with a fresh optimizer")
     ap.add_argument("--save-every", type=int)
     ap.add_argument("--threads", type=int)
     ap.add_argument("--device")
@@ -53,10 +55,10 @@ def main() -> None:
     # items (occupancy, BPS at every frame) are kept: a room costs about 0.3 s to build, and the
     # key masks, noise and diffusion steps are drawn afresh every step anyway
     ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=1 << 20)
-    stats = None if args.resume else corpus_stats(args.corpus)
+    stats = None if (args.resume or args.init) else corpus_stats(args.corpus)
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                               save_every=args.save_every)
-    summary = train(ds, None if args.resume else args.config, tcfg, args.out, resume=args.resume,
+    summary = train(ds, None if args.resume else args.config, tcfg, args.out, resume=args.resume, init=args.init,
                     device=args.device, stats=stats)
     summary.pop("bundle", None)
     summary.pop("records", None)

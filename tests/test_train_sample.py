@@ -174,6 +174,27 @@ def test_resume_continues_exactly(tmp_path, clip):
         train(ds, "cpu", tc.replace(steps=8), tmp_path / "b", resume=tmp_path / "b" / "checkpoint.pt", progress=False)
 
 
+def test_init_starts_from_weights(tmp_path, clip):
+    ds = MotionWindowDataset([clip])
+    tc = TRAIN_PRESETS["tiny"].replace(steps=5, log_every=1)
+    train(ds, "tiny", tc, tmp_path / "a", progress=False, device="cpu")
+    # lr 0: the new run keeps the initial weights exactly (its EMA too); a fresh net would not match
+    res = train(ds, None, tc.replace(lr=0.0, warmup_steps=0), tmp_path / "b", init=tmp_path / "a" / "model.safetensors",
+                progress=False, device="cpu")
+    from scenemi.checkpoint import load_checkpoint
+
+    a = load_checkpoint(tmp_path / "a" / "model.safetensors")["model"]
+    b = load_checkpoint(tmp_path / "b" / "model.safetensors")["model"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
+    assert res["start_step"] == 0
+    with pytest.raises(InputError, match="does not match the requested one"):
+        train(ds, "cpu", tc, tmp_path / "c", init=tmp_path / "a" / "model.safetensors", progress=False)
+    with pytest.raises(ValueError, match="exclusive"):
+        train(ds, None, tc, tmp_path / "c", init=tmp_path / "a" / "model.safetensors",
+              resume=tmp_path / "a" / "checkpoint.pt", progress=False)
+
+
 def test_cli_train_and_sample(tmp_path):
     m = synthetic_motion(150, seed=4)
     save_motion(tmp_path / "walk.npz", m)
@@ -190,6 +211,10 @@ def test_cli_train_and_sample(tmp_path):
                       "--resume", str(tmp_path / "run" / "checkpoint.pt"), "--no-progress", "--device", "cpu"])
     res = a.func(a)
     assert res["start_step"] == 3 and res["steps"] == 4 and res["config"] == "tiny"
+    a = p.parse_args(["train", str(tmp_path / "walk.npz"), "--out", str(tmp_path / "tuned"), "--steps", "2",
+                      "--init", str(tmp_path / "run" / "model.safetensors"), "--no-progress", "--device", "cpu"])
+    res = a.func(a)
+    assert res["start_step"] == 0 and res["steps"] == 2 and res["config"] == "tiny"
     a = p.parse_args(["sample", "--keyframes", str(tmp_path / "walk.npz"), "--model", str(tmp_path / "run" / "model.safetensors"),
                       "--out", str(tmp_path / "out.npz"), "--every", "15", "--steps", "3", "--t-star", "0",
                       "--no-progress", "--device", "cpu"])
