@@ -195,13 +195,11 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    from scenemi.checkpoint import default_checkpoint, load_model
+    from scenemi.checkpoint import checkpoint_or_default, load_model
     from scenemi.corpus import load_corpus
 
     torch.manual_seed(0)
-    model = args.model or default_checkpoint()
-    if model is None:
-        raise SystemExit("no model: pass --model (this install ships no checkpoint)")
+    model = checkpoint_or_default(args.model)
     bundle = load_model(model)
     body = BodyModel.load()
     windows = cut_windows(load_corpus(args.corpus, args.split), args.windows)
@@ -209,8 +207,7 @@ def main() -> None:
     if args.furniture:
         from scenemi.rooms import FurnitureLibrary, synthesize_room
 
-        lib = (FurnitureLibrary.from_cache(args.furniture) if args.furniture.is_file()
-               else FurnitureLibrary.load(args.furniture))
+        lib = FurnitureLibrary.open(args.furniture)
         specs = [synthesize_room(w, lib, HELD_OUT_SEED + i, body=body) for i, (_, w) in enumerate(windows)]
         rooms = [sp.scene(lib) for sp in specs]
         # collisions are counted against furniture and walls: real mocap soles sit a few mm under
@@ -251,13 +248,12 @@ def main() -> None:
                          f"{name}: keys every {interval} frames, noise l = {level:g}; test window {windows[i][0]}",
                          gts[i], {k: v[i] for k, v in runs.items() if k in ("interpolation", "scenemi_no_scene", "scenemi")},
                          keys)
-        if args.figures and rooms:
-            from scenemi.rooms import render_room
+            if rooms:
+                from scenemi.rooms import render_room
 
-            i = min(args.figure_window, len(gts) - 1)
-            for method in ("scenemi", "scenemi_no_scene"):
-                render_room(specs[i], lib, runs[method][i], args.figures / f"room_{name}_{method}.png", body,
-                            title=f"{method}, {name}, held-out room, test window {windows[i][0]}")
+                for method in ("scenemi", "scenemi_no_scene"):
+                    render_room(specs[i], lib, runs[method][i], args.figures / f"room_{name}_{method}.png", body,
+                                title=f"{method}, {name}, held-out room, test window {windows[i][0]}")
         res = results.setdefault(name, {})
         for method, motions in runs.items():
             for i, mo in (motions.items() if isinstance(motions, dict) else enumerate(motions)):

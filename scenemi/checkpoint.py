@@ -27,15 +27,15 @@ import numpy as np
 import torch
 
 from . import __version__
+from .body import ASSET_DIR
 from .diffusion import CosineSchedule
 from .errors import InputError
 from .features import FEATURE_DIM
 from .io.atomic import atomic_path
 from .nn import ModelConfig, SceneMIDenoiser
 
-ASSETS = Path(__file__).parent / "assets"
 # the checkpoint shipped in the package (``scripts/ship_checkpoint.py``; see MANIFEST.json)
-SHIPPED_CHECKPOINT = ASSETS / "scenemi_cpu.safetensors"
+SHIPPED_CHECKPOINT = ASSET_DIR / "scenemi_cpu.safetensors"
 ENV_CHECKPOINT = "SCENEMI_CHECKPOINT"
 
 FORMAT = "scenemi-checkpoint"
@@ -172,6 +172,15 @@ def default_checkpoint() -> Path | None:
     if env:
         return Path(env)
     return SHIPPED_CHECKPOINT if SHIPPED_CHECKPOINT.is_file() else None
+
+
+def checkpoint_or_default(path=None):
+    """``path``, else :func:`default_checkpoint`; InputError when there is neither."""
+    path = path or default_checkpoint()
+    if path is None:
+        raise InputError(None, f"no SceneMI model: give a checkpoint (model= / --model) or set {ENV_CHECKPOINT}; "
+                               f"this install has no shipped checkpoint; train one with `scenemi train`")
+    return path
 
 
 def export_safetensors(path, bundle_or_ckpt, dtype: torch.dtype | None = None, extra_meta: dict | None = None) -> None:

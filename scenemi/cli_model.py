@@ -82,17 +82,16 @@ def _train(args) -> dict:
     from .train import TRAIN_PRESETS, MotionWindowDataset, TrainConfig, train
 
     motions, scenes = _load_pairs(args)
-    if args.init and not args.config:            # start from the weights' own configuration
-        ck = load_checkpoint(args.init)
+    source = args.init or args.resume
+    if source and not args.config:               # the checkpoint's own model configuration
+        ck = load_checkpoint(source)
         model_cfg, window, preset = None, ck["model_config_obj"].window, ck["model_config_obj"].name
         base = TRAIN_PRESETS.get(preset, TRAIN_PRESETS["cpu"])
-    elif args.resume and not args.config:        # continue with the checkpoint's own configurations
-        ck = load_checkpoint(args.resume)
-        model_cfg, window, preset = None, ck["model_config_obj"].window, ck["model_config_obj"].name
-        try:
-            base = TrainConfig(**ck["train_config"]) if ck.get("train_config") else TRAIN_PRESETS["cpu"]
-        except (TypeError, ValueError) as e:
-            raise InputError(args.resume, f"checkpoint training configuration does not match this code ({e})") from None
+        if args.resume and not args.init:        # a resumed run keeps its training configuration too
+            try:
+                base = TrainConfig(**ck["train_config"]) if ck.get("train_config") else TRAIN_PRESETS["cpu"]
+            except (TypeError, ValueError) as e:
+                raise InputError(args.resume, f"checkpoint training configuration does not match this code ({e})") from None
     else:
         preset = args.config or "cpu"
         if preset not in CONFIGS:
@@ -135,8 +134,7 @@ def _parse_keys(args, motion) -> list[int] | None:
 def _sample(args) -> dict:
     import numpy as np
 
-    from .checkpoint import ENV_CHECKPOINT, default_checkpoint, load_model
-    from .errors import InputError
+    from .checkpoint import checkpoint_or_default, load_model
     from .retarget import export_motion, import_motion
     from .sampler import inbetween
     from .scene import load_scene
@@ -145,10 +143,7 @@ def _sample(args) -> dict:
     motion = import_motion(args.keyframes)
     keys = _parse_keys(args, motion)
     scene = load_scene(args.scene) if args.scene else None
-    model = args.model or default_checkpoint()
-    if model is None:
-        raise InputError(None, f"no SceneMI model: pass --model or set {ENV_CHECKPOINT} (this install ships none)")
-    bundle = load_model(model, device=pick_device(args.device))
+    bundle = load_model(checkpoint_or_default(args.model), device=pick_device(args.device))
     t0 = time.perf_counter()
     out = inbetween(motion, keys, scene=scene, model=bundle, length=args.length, steps=args.steps,
                     guidance=args.guidance, t_star=args.t_star, eta=args.eta, seed=args.seed,

@@ -48,6 +48,7 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from . import __version__
+from .body import ASSET_DIR
 from .errors import InputError
 from .features import mirror as mirror_motion
 from .io.atomic import write_json
@@ -60,7 +61,7 @@ _log = logging.getLogger("scenemi")
 SPLITS = ("train", "val", "test")
 DEFAULT_FRACTIONS = (0.8, 0.1, 0.1)
 #: the split of the reference corpus (Bandai Namco dataset-1 + dataset-2 sample, CMU 01_01, HDM05)
-COMMITTED_SPLIT = Path(__file__).parent / "assets" / "corpus_split.json"
+COMMITTED_SPLIT = ASSET_DIR / "corpus_split.json"
 #: licence notes, keyed by the dataset folder (the first path component under the mocap root)
 LICENCES = {
     "bandai-namco": "CC BY-NC 4.0 (Bandai Namco Research Motion Dataset; non-commercial use only)",

@@ -600,6 +600,11 @@ class FurnitureLibrary:
                   vertex_offsets=vo.astype(np.int64), face_offsets=fo.astype(np.int64))
 
     @classmethod
+    def open(cls, path: str | os.PathLike) -> "FurnitureLibrary":
+        """A cache file (:meth:`from_cache`) or a catalogue folder (:meth:`load`)."""
+        return cls.from_cache(path) if Path(path).is_file() else cls.load(path)
+
+    @classmethod
     def from_cache(cls, path: str | os.PathLike) -> "FurnitureLibrary":
         path = Path(path)
         if not path.is_file():

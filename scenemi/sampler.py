@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from . import rotations as rot
-from .checkpoint import ENV_CHECKPOINT, ModelBundle, default_checkpoint, load_model
+from .checkpoint import ModelBundle, checkpoint_or_default, load_model
 from .diffusion import DDIMSampler
 from .errors import InputError
 from .features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
@@ -323,12 +323,7 @@ class _State:
 def _resolve_model(model, device) -> ModelBundle:
     if isinstance(model, ModelBundle):
         return model.to(device) if device is not None else model
-    if model is None:
-        model = default_checkpoint()
-        if model is None:
-            raise InputError(None, f"no SceneMI model: pass model= (a ModelBundle or a checkpoint path) or set "
-                                   f"{ENV_CHECKPOINT}; this install has no shipped checkpoint; train one with "
-                                   f"`scenemi train`")
+    model = checkpoint_or_default(model)
     if device is None:
         device = "cuda" if torch.cuda.is_available() else "cpu"
     return load_model(model, device=device)

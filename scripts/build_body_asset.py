@@ -27,7 +27,6 @@ What it does, deterministically (same inputs -> byte-identical npz):
 from __future__ import annotations
 
 import argparse
-import hashlib
 import importlib.util
 import io
 import json
@@ -41,6 +40,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from scenemi.io import sha256_file  # noqa: E402
 from scenemi.io.atomic import atomic_path, write_json  # noqa: E402
 from scenemi.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS  # noqa: E402
 
@@ -276,10 +276,6 @@ def render(path: Path, v, f, joints, anchors) -> None:
     plt.close(fig)
 
 
-def sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def build(out_dir: Path, cache_dir: Path) -> dict:
     anny = load_anny(cache_dir)
     R = ANNY_TO_CANONICAL
@@ -357,7 +353,7 @@ def build(out_dir: Path, cache_dir: Path) -> dict:
         manifest["assets"][p.name] = {
             "description": desc,
             "size": p.stat().st_size,
-            "sha256": sha256(p),
+            "sha256": sha256_file(p),
             "source": source,
             "licence": "CC0-1.0 (derived from CC0 assets; generator code Apache-2.0)",
             "version": ASSET_VERSION,

@@ -15,13 +15,14 @@ split table and the targets' pass/fail to the card.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from pathlib import Path
 
 import torch
 
-from scenemi.checkpoint import ASSETS, SHIPPED_CHECKPOINT, export_safetensors, load_checkpoint
+from scenemi.body import ASSET_DIR
+from scenemi.checkpoint import SHIPPED_CHECKPOINT, export_safetensors, load_checkpoint
+from scenemi.io import sha256_file
 
 LICENCE = ("CC BY-NC 4.0: trained on the Bandai-Namco Research Motiondataset (CC BY-NC 4.0), so the weights "
            "are shared under its terms (attribution, non-commercial); also CMU (free, credit mocap.cs.cmu.edu) "
@@ -31,24 +32,7 @@ REBUILD = ("python scripts/build_corpus.py MOCAP_DIR CORPUS && python scripts/tr
            "python scripts/ship_checkpoint.py runs/cpu --corpus CORPUS")
 
 
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def _records(run: Path) -> list[dict]:
-    return [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines() if line.strip()]
-
-
-def _log_every(run: Path) -> int:
-    return int(json.loads((run / "config.json").read_text())["train"]["log_every"])
-
-
-def loss_table(log_path: Path, every: int) -> list[str]:
-    recs = _records(log_path.parent)
+def loss_table(recs: list[dict], every: int) -> list[str]:
     rows = ["| step | loss | L_simple | L_joints | L_vel | L_foot | s/step |", "|---|---|---|---|---|---|---|"]
     for r in recs:
         if r["step"] % every == 0 or r is recs[-1] or r is recs[0]:
@@ -68,6 +52,7 @@ def main() -> None:
 
     ck = load_checkpoint(args.run / "checkpoint.pt")
     cfg, tcfg, step = ck["model_config_obj"], ck["train_config"], int(ck["step"])
+    recs = [json.loads(line) for line in (args.run / "log.jsonl").read_text().splitlines() if line.strip()]
     corpus = json.loads((args.corpus / "corpus.json").read_text())
     train_tot = corpus["totals"]["splits"]["train"]
     export_safetensors(SHIPPED_CHECKPOINT, ck, dtype=torch.float16,
@@ -99,9 +84,9 @@ def main() -> None:
         f"L_joints + {tcfg['lambda_vel']} L_vel + {tcfg.get('lambda_foot', 0.0)} L_foot (MDM's foot contact); keys: regular intervals with p = {tcfg['p_interval']}, the "
         f"autoregressive prefix with p = {tcfg['p_prefix']}, random otherwise; noise-aware keys l ~ U(0, "
         f"{tcfg['noise_max']}), T* = {cfg.t_star}; scene dropped with p = {tcfg['p_drop_scene']}. "
-        f"{step:,} steps took {sum(r['s_per_step'] for r in _records(args.run)) * _log_every(args.run) / 60:.0f} min.",
+        f"{step:,} steps took {sum(r['s_per_step'] for r in recs) * tcfg['log_every'] / 60:.0f} min.",
         "",
-        *loss_table(args.run / "log.jsonl", max(500, tcfg["steps"] // 16)),
+        *loss_table(recs, max(500, tcfg["steps"] // 16)),
         "",
         "## Reproduce",
         "```",
@@ -119,16 +104,16 @@ def main() -> None:
                             f"{v.get('mpje_key', float('nan')):.4f} | {v.get('mpje_all', float('nan')):.4f} | "
                             f"{v.get('collision_frame_ratio', float('nan')):.3f} |")
         card += [""] + [f"- [{'x' if c['pass'] else ' '}] {c['check']}: {c['detail']}" for c in b["checks"]]
-    card_path = ASSETS / "scenemi_cpu.md"
+    card_path = ASSET_DIR / "scenemi_cpu.md"
     card_path.write_text("\n".join(card) + "\n")
 
-    manifest_path = ASSETS / "MANIFEST.json"
+    manifest_path = ASSET_DIR / "MANIFEST.json"
     manifest = json.loads(manifest_path.read_text())
     source = (f"trained here: scripts/train_corpus.py, {step} steps, config {cfg.name}; data card scenemi_cpu.md")
     for path, desc in ((SHIPPED_CHECKPOINT, "SceneMI cpu-configuration weights (EMA, float16) with stats and configs"),
                        (card_path, "data card of scenemi_cpu.safetensors")):
         manifest["assets"][path.name] = {
-            "description": desc, "size": path.stat().st_size, "sha256": sha256(path), "source": source,
+            "description": desc, "size": path.stat().st_size, "sha256": sha256_file(path), "source": source,
             "licence": LICENCE, "version": 1,
             "rebuild": REBUILD.format(steps=tcfg["steps"], lr=tcfg["lr"], rf=args.room_fraction)}
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")

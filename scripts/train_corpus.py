@@ -44,9 +44,7 @@ def main() -> None:
     if args.furniture:
         from scenemi.rooms import FurnitureLibrary, room_scene_fn
 
-        lib = (FurnitureLibrary.from_cache(args.furniture) if args.furniture.is_file()
-               else FurnitureLibrary.load(args.furniture))
-        rooms = room_scene_fn(lib)
+        rooms = room_scene_fn(FurnitureLibrary.open(args.furniture))
         cut = int(args.room_fraction * 2**32)
 
         def scene_fn(window, seed):  # noqa: F811  (a fraction of the windows, fixed by their seed)

@@ -218,7 +218,7 @@ def test_bad_input(bundle, clip, monkeypatch):
     with pytest.raises(InputError, match="t_star"):
         inbetween(clip, [0, 60], model=bundle, t_star=1000)
     monkeypatch.delenv("SCENEMI_CHECKPOINT", raising=False)
-    monkeypatch.setattr("scenemi.checkpoint.SHIPPED_CHECKPOINT", scenemi.checkpoint.ASSETS / "absent.safetensors")
+    monkeypatch.setattr("scenemi.checkpoint.SHIPPED_CHECKPOINT", scenemi.body.ASSET_DIR / "absent.safetensors")
     with pytest.raises(InputError, match="no SceneMI model"):
         inbetween(clip, [0, 60])
     with pytest.raises(InputError, match="checkpoint not found"):
@@ -238,15 +238,7 @@ class KeyInterpolator(torch.nn.Module):
         return torch.zeros(occ.shape[0], self.cfg.vit_out)
 
     def forward(self, x, t, mask, bps, shape, scene_emb, keep):
-        out = torch.empty_like(x)
-        f = torch.arange(x.shape[1])
-        for b in range(x.shape[0]):
-            k = torch.nonzero(mask[b]).flatten()
-            i = torch.searchsorted(k, f).clamp(1, len(k) - 1)
-            k0, k1 = k[i - 1], k[i]
-            w = ((f - k0).double() / (k1 - k0).double()).clamp(0, 1).to(x.dtype)[:, None]
-            out[b] = x[b, k0] * (1 - w) + x[b, k1] * w
-        return out
+        return key_interpolation(x, mask)                 # tested on its own in test_key_interpolation
 
 
 def frame_steps(j):

@@ -8,7 +8,8 @@ import pytest
 
 from scenemi import metrics as M
 from scenemi.baselines import interpolate, noisy_keys
-from scenemi.checkpoint import ASSETS, SHIPPED_CHECKPOINT, default_checkpoint, load_model
+from scenemi.body import ASSET_DIR
+from scenemi.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_model
 from scenemi.retarget import import_motion
 from scenemi.sampler import inbetween
 
@@ -29,9 +30,9 @@ def walk():
 def test_shipped_checkpoint_and_card(shipped, monkeypatch):
     assert SHIPPED_CHECKPOINT.stat().st_size < 50e6
     assert shipped.config.name == "cpu" and shipped.step >= 1000
-    entry = json.loads((ASSETS / "MANIFEST.json").read_text())["assets"][SHIPPED_CHECKPOINT.name]
+    entry = json.loads((ASSET_DIR / "MANIFEST.json").read_text())["assets"][SHIPPED_CHECKPOINT.name]
     assert "CC BY-NC" in entry["licence"] and "train_corpus.py" in entry["rebuild"]
-    card = (ASSETS / "scenemi_cpu.md").read_text()
+    card = (ASSET_DIR / "scenemi_cpu.md").read_text()
     assert "## Data" in card and "## Licence" in card and f"{shipped.step:,} steps" in card
     monkeypatch.delenv("SCENEMI_CHECKPOINT", raising=False)
     assert default_checkpoint() == SHIPPED_CHECKPOINT

@@ -1,9 +1,19 @@
 """File formats: mocap (``bvh``, ``asf_amc``) and atomic writes (``atomic``)."""
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 from ..errors import InputError
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex sha256 of a file, read in 1 MB chunks (for asset manifests)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
 
 
 def read_text(path: str | Path) -> str:
