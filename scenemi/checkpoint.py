@@ -196,6 +196,7 @@ def export_safetensors(path, bundle_or_ckpt, dtype: torch.dtype | None = None, e
         c = bundle_or_ckpt
         state = c["ema"] or c["model"]
         cfg, stats, tcfg, step = c["model_config_obj"], c["stats_obj"], c["train_config"], c["step"]
+        extra_meta = {"history": json.dumps((c.get("extra") or {}).get("history") or []), **(extra_meta or {})}
     cast = lambda v: v.to(dtype) if dtype is not None and v.is_floating_point() else v  # noqa: E731
     tensors = {f"model.{k}": cast(v.detach().cpu()).contiguous() for k, v in state.items()}
     tensors["stats.mean"] = torch.as_tensor(stats.mean)
@@ -205,6 +206,14 @@ def export_safetensors(path, bundle_or_ckpt, dtype: torch.dtype | None = None, e
             **{str(k): str(v) for k, v in (extra_meta or {}).items()}}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
+
+
+def training_history(ck: dict) -> list[dict]:
+    """The training stages that made a checkpoint, oldest first: ``{"steps", "train_config"}`` each
+    (``step`` counts the last stage only). A run started with ``init=`` carries its parent's stages
+    in ``extra["history"]``, so a fine-tuned model's card lists every stage."""
+    prev = list((ck.get("extra") or {}).get("history") or [])
+    return prev + [{"steps": int(ck.get("step", 0)), "train_config": dict(ck.get("train_config") or {})}]
 
 
 def _read_pt(path: Path) -> dict:
@@ -242,7 +251,11 @@ def _read_safetensors(path: Path) -> dict:
     if "stats.mean" not in tensors or "stats.std" not in tensors:
         raise InputError(path, "weights file has no normalisation statistics (stats.mean, stats.std)")
     model = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-    return {"format": FORMAT, "model_config": mcfg, "train_config": tcfg,
+    try:
+        history = json.loads(meta.get("history", "[]"))
+    except ValueError:
+        raise InputError(path, "weights metadata 'history' is not JSON") from None
+    return {"format": FORMAT, "model_config": mcfg, "train_config": tcfg, "extra": {"history": history},
             "stats": {"mean": tensors["stats.mean"], "std": tensors["stats.std"]},
             "model": model, "ema": None, "optimizer": None, "step": int(meta.get("step", 0))}
 

@@ -33,12 +33,14 @@ features once (cached in memory by default).
 6. Loss = L_simple (MSE on x0, mean over the N frames and 201 dims; the padding to 128 frames is
    cropped before the loss) + 2.0 L_joints (squared distance of FK joints of the predicted
    rotations and root translation to the ground-truth joints, mean over frames and joints)
-   + 10.0 L_vel (the same on frame-to-frame joint displacements) + ``lambda_foot`` L_foot (MDM's
+   + 10.0 L_vel (the same on frame-to-frame joint displacements) + ``lambda_acc`` L_acc (the
+   same on second differences: high-frequency jitter, which L_vel barely sees, shows up in
+   jerk) + ``lambda_foot`` L_foot (MDM's
    foot-contact loss, Tevet et al. 2023 Sec. 4: the squared displacement of the predicted ankle
    and toe joints over the steps where the ground-truth foot is planted, i.e. its toe below
    ``FOOT_HEIGHT_THRESH`` in both frames and slower than ``FOOT_SPEED_THRESH``, the thresholds of
-   the foot-skating metric; mean over steps and the four joints). The paper has no L_foot
-   (``lambda_foot = 0`` in the ``paper`` preset).
+   the foot-skating metric; mean over steps and the four joints). The paper has neither L_acc
+   nor L_foot (both 0 in the ``paper`` preset).
 
 **Loop** (:func:`train`): AdamW, gradient clipping, EMA weights (with warm-up), CUDA with mixed
 precision (bf16, or fp16 with a grad scaler) when present, CPU otherwise; every step's randomness
@@ -63,7 +65,7 @@ import torch
 
 from . import rotations as rot
 from .checkpoint import (STD_FLOOR, ModelBundle, Stats, compare_configs, export_safetensors, load_checkpoint,
-                         load_state, save_checkpoint)
+                         load_state, save_checkpoint, training_history)
 from .diffusion import CosineSchedule
 from .errors import InputError
 from .features import FEATURE_DIM, SL_JOINTS, SL_LOCAL6D, SL_ROOT6D, SL_TRANSL, canonicalize, encode, shape_feature
@@ -208,6 +210,7 @@ class TrainConfig:
     lambda_joints: float = 2.0
     lambda_vel: float = 10.0
     lambda_foot: float = 0.0            # MDM's foot-contact loss (not in the paper)
+    lambda_acc: float = 0.0             # joint-acceleration matching (not in the paper)
     p_drop_scene: float = 0.1
     p_interval: float = 0.3
     intervals: tuple = (3, 5, 10, 15, 20, 30, 60)
@@ -347,8 +350,19 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
     l_joints = ((J_pred - J_gt) ** 2).sum(-1).mean()
     l_vel = (((J_pred[:, 1:] - J_pred[:, :-1]) - (J_gt[:, 1:] - J_gt[:, :-1])) ** 2).sum(-1).mean()
     l_foot = foot_contact_loss(J_pred, J_gt, 1.0 / net.cfg.fps)
-    loss = l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel + tcfg.lambda_foot * l_foot
-    return {"loss": loss, "l_simple": l_simple, "l_joints": l_joints, "l_vel": l_vel, "l_foot": l_foot}
+    l_acc = accel_loss(J_pred, J_gt)
+    loss = (l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel + tcfg.lambda_foot * l_foot
+            + tcfg.lambda_acc * l_acc)
+    return {"loss": loss, "l_simple": l_simple, "l_joints": l_joints, "l_vel": l_vel, "l_foot": l_foot,
+            "l_acc": l_acc}
+
+
+def accel_loss(J_pred: torch.Tensor, J_gt: torch.Tensor) -> torch.Tensor:
+    """L_acc on (B, N, 22, 3) joints: squared error of the second differences along time (m per
+    frame^2), mean over frames and joints. It matches the truth's acceleration rather than
+    minimising it, so it penalises jitter without rewarding a glide."""
+    acc = lambda J: J[:, 2:] - 2.0 * J[:, 1:-1] + J[:, :-2]  # noqa: E731
+    return ((acc(J_pred) - acc(J_gt)) ** 2).sum(-1).mean()
 
 
 def foot_contact_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, dt: float) -> torch.Tensor:
@@ -438,8 +452,10 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     if resume is not None and init is not None:
         raise ValueError("resume and init are exclusive: resume continues a run, init starts one from weights")
     init_ck = None
+    history: list[dict] = []            # the stages before this run (see training_history)
     if init is not None:
         init_ck = load_checkpoint(init)
+        history = training_history(init_ck)
         if model_config is not None:
             compare_configs(init, init_ck["model_config_obj"], get_config(model_config))
         model_config, stats = init_ck["model_config_obj"], init_ck["stats_obj"]
@@ -450,6 +466,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
             compare_configs(resume, cfg, get_config(model_config))
         stats = ck["stats_obj"]
         step0 = int(ck["step"])
+        history = list((ck.get("extra") or {}).get("history") or [])
         if ck.get("optimizer") is None:
             raise InputError(resume, "checkpoint has no optimizer state (an inference export?); it can not be resumed")
     else:
@@ -489,10 +506,10 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     def save(step):
         save_checkpoint(ckpt_path, model_config=cfg, stats=stats, model_state=net.state_dict(),
                         ema_state=ema.net.state_dict(), optimizer_state=opt.state_dict(), step=step,
-                        train_config=tcfg.to_dict())
+                        train_config=tcfg.to_dict(), extra={"history": history})
 
     records: list[dict] = []
-    acc = {"loss": 0.0, "l_simple": 0.0, "l_joints": 0.0, "l_vel": 0.0, "l_foot": 0.0}
+    acc = {"loss": 0.0, "l_simple": 0.0, "l_joints": 0.0, "l_vel": 0.0, "l_foot": 0.0, "l_acc": 0.0}
     n_acc, t_last = 0, time.perf_counter()
     bar = tqdm(total=tcfg.steps, initial=step0, disable=not progress, desc="train", unit="step", dynamic_ncols=True)
     net.train()
@@ -531,7 +548,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     save(max(tcfg.steps, step0))
     net.eval()
     bundle = ModelBundle(ema.net, cfg, stats, tcfg.to_dict(), tcfg.steps)
-    export_safetensors(out / "model.safetensors", bundle)
+    export_safetensors(out / "model.safetensors", bundle, extra_meta={"history": json.dumps(history)})
     return {"steps": tcfg.steps, "start_step": step0, "device": str(dev), "checkpoint": str(ckpt_path),
             "weights": str(out / "model.safetensors"), "log": str(log_path), "records": records,
             "bundle": bundle}

@@ -1,8 +1,10 @@
 """Ship a trained run as the package's SceneMI checkpoint, with its manifest entry and data card.
 
-    python scripts/ship_checkpoint.py RUN_DIR --corpus CORPUS_DIR [--benchmark results.json]
+    python scripts/ship_checkpoint.py RUN_DIR [RUN_DIR ...] --corpus CORPUS_DIR [--benchmark results.json]
 
-Reads ``RUN_DIR/checkpoint.pt`` (written by ``scripts/train_corpus.py``), and writes
+A model trained in stages (a first run, then runs started from it with ``--init``) is given as
+its runs in order. Reads the last run's ``checkpoint.pt`` (written by ``scripts/train_corpus.py``)
+and every run's ``config.json`` and ``log.jsonl``, and writes
 
 * ``scenemi/assets/scenemi_cpu.safetensors``: the EMA weights stored as float16 (loaded back
   into float32 parameters) with the normalisation statistics and both configurations;
@@ -21,38 +23,77 @@ from pathlib import Path
 import torch
 
 from scenemi.body import ASSET_DIR
-from scenemi.checkpoint import SHIPPED_CHECKPOINT, export_safetensors, load_checkpoint
+from scenemi.checkpoint import SHIPPED_CHECKPOINT, export_safetensors, load_checkpoint, training_history
 from scenemi.io import sha256_file
 
 LICENCE = ("CC BY-NC 4.0: trained on the Bandai-Namco Research Motiondataset (CC BY-NC 4.0), so the weights "
            "are shared under its terms (attribution, non-commercial); also CMU (free, credit mocap.cs.cmu.edu) "
            "and HDM05 (free, cite Mueller et al. 2007); rooms from BlendSwap CC0 furniture")
-REBUILD = ("python scripts/build_corpus.py MOCAP_DIR CORPUS && python scripts/train_corpus.py CORPUS "
-           "--out runs/cpu --steps {steps} --lr {lr} --furniture FURNITURE_DIR --room-fraction {rf} && "
-           "python scripts/ship_checkpoint.py runs/cpu --corpus CORPUS")
+
+
+def stage_command(k: int, tcfg: dict, rf: float) -> str:
+    """The train_corpus.py call of stage k (0-based): every setting that differs between stages is spelled out."""
+    init = f" --init runs/stage{k}/model.safetensors" if k else ""
+    return (f"python scripts/train_corpus.py CORPUS --out runs/stage{k + 1}{init} --steps {tcfg['steps']} "
+            f"--lr {tcfg['lr']} --warmup-steps {tcfg['warmup_steps']} --lambda-foot {tcfg.get('lambda_foot', 0.0)} "
+            f"--lambda-acc {tcfg.get('lambda_acc', 0.0)} --furniture FURNITURE_DIR --room-fraction {rf}")
+
+
+def rebuild_command(tcfgs: list[dict], rf: float) -> str:
+    runs = " ".join(f"runs/stage{k + 1}" for k in range(len(tcfgs)))
+    return " && ".join(["python scripts/build_corpus.py MOCAP_DIR CORPUS"]
+                       + [stage_command(k, t, rf) for k, t in enumerate(tcfgs)]
+                       + [f"python scripts/ship_checkpoint.py {runs} --corpus CORPUS"])
 
 
 def loss_table(recs: list[dict], every: int) -> list[str]:
-    rows = ["| step | loss | L_simple | L_joints | L_vel | L_foot | s/step |", "|---|---|---|---|---|---|---|"]
+    rows = ["| step | loss | L_simple | L_joints | L_vel | L_acc | L_foot | s/step |",
+            "|---|---|---|---|---|---|---|---|"]
     for r in recs:
         if r["step"] % every == 0 or r is recs[-1] or r is recs[0]:
+            acc = f"{r['l_acc']:.6f}" if "l_acc" in r else "-"
             rows.append(f"| {r['step']} | {r['loss']:.4f} | {r['l_simple']:.4f} | {r['l_joints']:.5f} | "
-                        f"{r['l_vel']:.6f} | {r.get('l_foot', 0.0):.6f} | {r['s_per_step']:.2f} |")
+                        f"{r['l_vel']:.6f} | {acc} | {r.get('l_foot', 0.0):.6f} | {r['s_per_step']:.2f} |")
     return rows
+
+
+def stage_text(k: int, tcfg: dict, cfg, recs: list[dict]) -> list[str]:
+    minutes = sum(r["s_per_step"] for r in recs) * tcfg["log_every"] / 60
+    start = "from random weights" if k == 0 else f"from the EMA weights of stage {k}, with a fresh optimizer"
+    return [
+        f"### Stage {k + 1}: {tcfg['steps']:,} steps, {start}",
+        f"AdamW, lr {tcfg['lr']} (warm-up {tcfg['warmup_steps']}, linear decay to 0 at {tcfg['steps']:,}), "
+        f"weight decay {tcfg['weight_decay']}, clip {tcfg['grad_clip']}, EMA decay {tcfg['ema_decay']}; losses "
+        f"L_simple + {tcfg['lambda_joints']} L_joints + {tcfg['lambda_vel']} L_vel + {tcfg.get('lambda_acc', 0.0)} "
+        f"L_acc (joint acceleration) + {tcfg.get('lambda_foot', 0.0)} L_foot (MDM's foot contact); keys: regular "
+        f"intervals with p = {tcfg['p_interval']}, the autoregressive prefix with p = {tcfg['p_prefix']}, random "
+        f"otherwise; noise-aware keys l ~ U(0, {tcfg['noise_max']}), T* = {cfg.t_star}; scene dropped with "
+        f"p = {tcfg['p_drop_scene']}. It took {minutes:.0f} min.",
+        "",
+        *loss_table(recs, max(500, tcfg["steps"] // 16)),
+        "",
+    ]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("run", type=Path)
+    ap.add_argument("runs", type=Path, nargs="+", help="the training runs, first stage first")
     ap.add_argument("--corpus", type=Path, required=True)
     ap.add_argument("--benchmark", type=Path)
     ap.add_argument("--room-fraction", type=float, default=0.3)
     ap.add_argument("--machine", default="2-core x86_64 CPU, torch 2.13.0, 2 threads")
     args = ap.parse_args()
 
-    ck = load_checkpoint(args.run / "checkpoint.pt")
-    cfg, tcfg, step = ck["model_config_obj"], ck["train_config"], int(ck["step"])
-    recs = [json.loads(line) for line in (args.run / "log.jsonl").read_text().splitlines() if line.strip()]
+    ck = load_checkpoint(args.runs[-1] / "checkpoint.pt")
+    cfg, tcfg = ck["model_config_obj"], ck["train_config"]
+    tcfgs = [json.loads((r / "config.json").read_text())["train"] for r in args.runs]
+    logs = [[json.loads(line) for line in (r / "log.jsonl").read_text().splitlines() if line.strip()]
+            for r in args.runs]
+    if len(training_history(ck)) != len(args.runs):
+        raise SystemExit(f"{args.runs[-1]} was trained in {len(training_history(ck))} stage(s); "
+                         f"give that many runs, first stage first")
+    step = sum(t["steps"] for t in tcfgs)
+    rebuild = rebuild_command(tcfgs, args.room_fraction)
     corpus = json.loads((args.corpus / "corpus.json").read_text())
     train_tot = corpus["totals"]["splits"]["train"]
     export_safetensors(SHIPPED_CHECKPOINT, ck, dtype=torch.float16,
@@ -62,7 +103,7 @@ def main() -> None:
         "# Data card: `scenemi_cpu.safetensors`",
         "",
         f"The `{cfg.name}` SceneMI network (`scenemi.nn.CONFIGS['{cfg.name}']`, key prior `{cfg.key_prior}`), "
-        f"trained for {step:,} steps of batch {tcfg['batch_size']} on {args.machine}. EMA weights "
+        f"trained for {step:,} steps of batch {tcfg['batch_size']} in {len(tcfgs)} stage(s) on {args.machine}. EMA weights "
         f"(decay {tcfg['ema_decay']}), stored as float16, run in float32.",
         "",
         "## Data",
@@ -79,18 +120,11 @@ def main() -> None:
         LICENCE + ".",
         "",
         "## Training",
-        f"AdamW, lr {tcfg['lr']} (warm-up {tcfg['warmup_steps']}, linear decay to 0 at {tcfg['steps']:,}), "
-        f"weight decay {tcfg['weight_decay']}, clip {tcfg['grad_clip']}; losses L_simple + {tcfg['lambda_joints']} "
-        f"L_joints + {tcfg['lambda_vel']} L_vel + {tcfg.get('lambda_foot', 0.0)} L_foot (MDM's foot contact); keys: regular intervals with p = {tcfg['p_interval']}, the "
-        f"autoregressive prefix with p = {tcfg['p_prefix']}, random otherwise; noise-aware keys l ~ U(0, "
-        f"{tcfg['noise_max']}), T* = {cfg.t_star}; scene dropped with p = {tcfg['p_drop_scene']}. "
-        f"{step:,} steps took {sum(r['s_per_step'] for r in recs) * tcfg['log_every'] / 60:.0f} min.",
         "",
-        *loss_table(recs, max(500, tcfg["steps"] // 16)),
-        "",
+        *[line for k, (t, r) in enumerate(zip(tcfgs, logs)) for line in stage_text(k, t, cfg, r)],
         "## Reproduce",
         "```",
-        REBUILD.format(steps=tcfg["steps"], lr=tcfg["lr"], rf=args.room_fraction),
+        *rebuild.split(" && "),
         "```",
     ]
     if args.benchmark:
@@ -115,7 +149,7 @@ def main() -> None:
         manifest["assets"][path.name] = {
             "description": desc, "size": path.stat().st_size, "sha256": sha256_file(path), "source": source,
             "licence": LICENCE, "version": 1,
-            "rebuild": REBUILD.format(steps=tcfg["steps"], lr=tcfg["lr"], rf=args.room_fraction)}
+            "rebuild": rebuild}
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
     print(f"{SHIPPED_CHECKPOINT.name}: {SHIPPED_CHECKPOINT.stat().st_size / 1e6:.1f} MB, step {step}")
 

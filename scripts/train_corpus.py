@@ -34,6 +34,9 @@ def main() -> None:
     ap.add_argument("--init", type=Path, help="start from these weights (e.g. scenemi/assets/scenemi_cpu.safetensors) "
                                               "with a fresh optimizer")
     ap.add_argument("--save-every", type=int)
+    ap.add_argument("--lambda-foot", type=float, help="weight of MDM's foot-contact loss (preset: cpu 50)")
+    ap.add_argument("--lambda-acc", type=float, help="weight of the joint-acceleration loss")
+    ap.add_argument("--warmup-steps", type=int)
     ap.add_argument("--threads", type=int)
     ap.add_argument("--device")
     args = ap.parse_args()
@@ -55,7 +58,8 @@ def main() -> None:
     ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=1 << 20)
     stats = None if (args.resume or args.init) else corpus_stats(args.corpus)
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
-                                              save_every=args.save_every)
+                                              save_every=args.save_every, lambda_foot=args.lambda_foot,
+                                              lambda_acc=args.lambda_acc, warmup_steps=args.warmup_steps)
     summary = train(ds, None if args.resume else args.config, tcfg, args.out, resume=args.resume, init=args.init,
                     device=args.device, stats=stats)
     summary.pop("bundle", None)

@@ -9,7 +9,7 @@ import pytest
 from scenemi import metrics as M
 from scenemi.baselines import interpolate, noisy_keys
 from scenemi.body import ASSET_DIR
-from scenemi.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_model
+from scenemi.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_checkpoint, load_model, training_history
 from scenemi.retarget import import_motion
 from scenemi.sampler import inbetween
 
@@ -33,7 +33,10 @@ def test_shipped_checkpoint_and_card(shipped, monkeypatch):
     entry = json.loads((ASSET_DIR / "MANIFEST.json").read_text())["assets"][SHIPPED_CHECKPOINT.name]
     assert "CC BY-NC" in entry["licence"] and "train_corpus.py" in entry["rebuild"]
     card = (ASSET_DIR / "scenemi_cpu.md").read_text()
-    assert "## Data" in card and "## Licence" in card and f"{shipped.step:,} steps" in card
+    stages = training_history(load_checkpoint(SHIPPED_CHECKPOINT))
+    total = sum(h["steps"] for h in stages)
+    assert "## Data" in card and "## Licence" in card and f"trained for {total:,} steps" in card
+    assert card.count("### Stage") == len(stages)
     monkeypatch.delenv("SCENEMI_CHECKPOINT", raising=False)
     assert default_checkpoint() == SHIPPED_CHECKPOINT
 

@@ -139,6 +139,24 @@ def test_foot_contact_loss():
     assert float(foot_contact_loss(pred, gt, 1 / 30)) == 0.0
 
 
+def test_accel_loss():
+    from scenemi.train import accel_loss
+
+    N = 12
+    t = torch.arange(N, dtype=torch.float32)
+    gt = torch.zeros(2, N, 22, 3)
+    gt[..., 0] = (0.5 * 0.01 * t ** 2)[None, :, None]            # uniformly accelerating: 1 cm / frame^2
+    assert float(accel_loss(gt, gt)) == 0.0
+    # a glide (the same path at constant speed) is penalised for the missing acceleration ...
+    glide = gt.clone()
+    glide[..., 0] = (t * 0.05)[None, :, None]
+    assert abs(float(accel_loss(glide, gt)) - 1e-4) < 1e-9
+    # ... and jitter of +-1 mm on one joint for its second differences of 4 mm
+    jit = gt.clone()
+    jit[0, :, 3, 2] += 0.001 * (-1.0) ** t
+    assert abs(float(accel_loss(jit, gt)) - 0.004 ** 2 / (2 * 22)) < 1e-10
+
+
 def test_keys_select_the_motion(tmp_path):
     """Trained on two different clips, the model must read its keys to know which one to
     in-between: memorising a clip (what the one-clip test allows) would not pass. From keys every
@@ -188,6 +206,13 @@ def test_init_starts_from_weights(tmp_path, clip):
     for k in a:
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
     assert res["start_step"] == 0
+    # the new run's files carry the first run as stage 1 of their history
+    from scenemi.checkpoint import training_history
+
+    for f in ("checkpoint.pt", "model.safetensors"):
+        hist = training_history(load_checkpoint(tmp_path / "b" / f))
+        assert [h["steps"] for h in hist] == [5, 5]
+        assert [h["train_config"]["lr"] for h in hist] == [tc.lr, 0.0]
     with pytest.raises(InputError, match="does not match the requested one"):
         train(ds, "cpu", tc, tmp_path / "c", init=tmp_path / "a" / "model.safetensors", progress=False)
     with pytest.raises(ValueError, match="exclusive"):
