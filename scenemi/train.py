@@ -244,9 +244,10 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     "paper": TrainConfig(),
     # regular key intervals more often than the paper (0.6 vs 0.3): a short schedule spends its
     # steps on the settings that are evaluated
-    # and a foot-contact loss: planted feet, the first thing a short schedule gets wrong
+    # and foot-contact and acceleration losses: planted feet and jitter, the first things a short
+    # schedule gets wrong (the shipped model's stage 2; its stage 1 had 50 and 0)
     "cpu": TrainConfig(steps=200_000, batch_size=32, lr=2e-4, warmup_steps=500, anneal=True, ema_decay=0.999,
-                       log_every=50, save_every=2_000, p_interval=0.6, lambda_foot=50.0),
+                       log_every=50, save_every=2_000, p_interval=0.6, lambda_foot=100.0, lambda_acc=40.0),
     # for tests: overfits one clip in 300 steps (about 15 s on 2 cores)
     "tiny": TrainConfig(steps=300, batch_size=4, lr=3e-3, warmup_steps=20, ema_decay=0.99, log_every=20,
                         save_every=1_000_000),

@@ -146,9 +146,11 @@ def main() -> None:
     source = (f"trained here: scripts/train_corpus.py, {step} steps, config {cfg.name}; data card scenemi_cpu.md")
     for path, desc in ((SHIPPED_CHECKPOINT, "SceneMI cpu-configuration weights (EMA, float16) with stats and configs"),
                        (card_path, "data card of scenemi_cpu.safetensors")):
+        sha, old = sha256_file(path), manifest["assets"].get(path.name, {})
+        version = old.get("version", 0) + (old.get("sha256") != sha)        # a new file, a new version
         manifest["assets"][path.name] = {
-            "description": desc, "size": path.stat().st_size, "sha256": sha256_file(path), "source": source,
-            "licence": LICENCE, "version": 1,
+            "description": desc, "size": path.stat().st_size, "sha256": sha, "source": source,
+            "licence": LICENCE, "version": version,
             "rebuild": rebuild}
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
     print(f"{SHIPPED_CHECKPOINT.name}: {SHIPPED_CHECKPOINT.stat().st_size / 1e6:.1f} MB, step {step}")
