@@ -49,15 +49,15 @@ def test_shipped_model_inbetweens_real_mocap(shipped, walk):
     err = lambda m: float(np.linalg.norm(m.joints - walk.joints, axis=-1).mean())  # noqa: E731
     lerp = interpolate(kin, keys)
     # from noisy keys every 15 frames: nearer the truth than interpolation of the same keys
-    # (3.1 vs 5.6 cm seen), keys within 3 cm (2.1 seen)
+    # (2.8 vs 5.6 cm seen), keys within 3 cm (2.0 seen)
     assert err(out) < 0.8 * err(lerp), (err(out), err(lerp))
     assert M.mpje_key(out.joints, walk.joints, keys) < 0.03
-    # and it steps like the real walk instead of gliding: feet planted (skating 0.11 vs 0.83 seen),
-    # jerk within 50% of the truth's (151 vs 119 m/s^3 seen)
+    # and it steps like the real walk instead of gliding: feet planted (skating 0.07 vs 0.83 seen),
+    # jerk within 25% of the truth's (120 vs 119 m/s^3 seen)
     fs_out, fs_lerp = M.foot_skating(out.joints, 30.0), M.foot_skating(lerp.joints, 30.0)
-    assert fs_out < 0.5 * fs_lerp, (fs_out, fs_lerp)
+    assert fs_out < 0.25 * fs_lerp, (fs_out, fs_lerp)
     j_gt, j_out = M.jerk(walk.joints, 30.0), M.jerk(out.joints, 30.0)
-    assert abs(j_out / j_gt - 1) < 0.5, (j_out, j_gt)
+    assert abs(j_out / j_gt - 1) < 0.25, (j_out, j_gt)
 
 
 def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
