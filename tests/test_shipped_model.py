@@ -74,3 +74,22 @@ def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
     res = a.func(a)
     assert res["frames"] == 125 and res["keys"] == 10 and res["max_key_error_m"] < 1e-4   # T* = 0: keys met
     assert (tmp_path / "walk.bvh").read_text().startswith("HIERARCHY")
+
+
+def test_manifest_rebuild_matches_the_stages(shipped):
+    """The manifest's rebuild command is the one derived from the stages stored in the shipped
+    file (a stale manifest or card after a re-train fails here)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ship_checkpoint", Path(__file__).parents[1] / "scripts" / "ship_checkpoint.py")
+    ship = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship)
+    stages = training_history(load_checkpoint(SHIPPED_CHECKPOINT))
+    cmd = ship.rebuild_command([h["train_config"] for h in stages], 0.3)
+    entry = json.loads((ASSET_DIR / "MANIFEST.json").read_text())["assets"][SHIPPED_CHECKPOINT.name]
+    assert entry["rebuild"] == cmd
+    parts = cmd.split(" && ")
+    assert len(parts) == len(stages) + 2
+    for k in range(1, len(stages)):                     # every later stage starts from the one before
+        assert f"--init runs/stage{k}/model.safetensors" in parts[k + 1]
+    assert "--init" not in parts[1]
