@@ -196,7 +196,7 @@ def export_safetensors(path, bundle_or_ckpt, dtype: torch.dtype | None = None, e
         c = bundle_or_ckpt
         state = c["ema"] or c["model"]
         cfg, stats, tcfg, step = c["model_config_obj"], c["stats_obj"], c["train_config"], c["step"]
-        extra_meta = {"history": json.dumps((c.get("extra") or {}).get("history") or []), **(extra_meta or {})}
+        extra_meta = {"history": json.dumps(prior_stages(c)), **(extra_meta or {})}
     cast = lambda v: v.to(dtype) if dtype is not None and v.is_floating_point() else v  # noqa: E731
     tensors = {f"model.{k}": cast(v.detach().cpu()).contiguous() for k, v in state.items()}
     tensors["stats.mean"] = torch.as_tensor(stats.mean)
@@ -208,12 +208,16 @@ def export_safetensors(path, bundle_or_ckpt, dtype: torch.dtype | None = None, e
         save_file(tensors, str(tmp), metadata=meta)
 
 
+def prior_stages(ck: dict) -> list[dict]:
+    """The stages before a checkpoint's own (``extra["history"]``; empty for a first run)."""
+    return list((ck.get("extra") or {}).get("history") or [])
+
+
 def training_history(ck: dict) -> list[dict]:
     """The training stages that made a checkpoint, oldest first: ``{"steps", "train_config"}`` each
     (``step`` counts the last stage only). A run started with ``init=`` carries its parent's stages
     in ``extra["history"]``, so a fine-tuned model's card lists every stage."""
-    prev = list((ck.get("extra") or {}).get("history") or [])
-    return prev + [{"steps": int(ck.get("step", 0)), "train_config": dict(ck.get("train_config") or {})}]
+    return prior_stages(ck) + [{"steps": int(ck.get("step", 0)), "train_config": dict(ck.get("train_config") or {})}]
 
 
 def _read_pt(path: Path) -> dict:

@@ -65,7 +65,7 @@ import torch
 
 from . import rotations as rot
 from .checkpoint import (STD_FLOOR, ModelBundle, Stats, compare_configs, export_safetensors, load_checkpoint,
-                         load_state, save_checkpoint, training_history)
+                         load_state, prior_stages, save_checkpoint, training_history)
 from .diffusion import CosineSchedule
 from .errors import InputError
 from .features import FEATURE_DIM, SL_JOINTS, SL_LOCAL6D, SL_ROOT6D, SL_TRANSL, canonicalize, encode, shape_feature
@@ -349,7 +349,7 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
     J_pred = fk_joints(stats.denormalise(pred), batch["offsets"].float())
     J_gt = x_raw[..., SL_JOINTS].reshape(B, N, NUM_JOINTS, 3)
     l_joints = ((J_pred - J_gt) ** 2).sum(-1).mean()
-    l_vel = (((J_pred[:, 1:] - J_pred[:, :-1]) - (J_gt[:, 1:] - J_gt[:, :-1])) ** 2).sum(-1).mean()
+    l_vel = _difference_loss(J_pred, J_gt, 1)
     l_foot = foot_contact_loss(J_pred, J_gt, 1.0 / net.cfg.fps)
     l_acc = accel_loss(J_pred, J_gt)
     loss = (l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel + tcfg.lambda_foot * l_foot
@@ -362,8 +362,13 @@ def accel_loss(J_pred: torch.Tensor, J_gt: torch.Tensor) -> torch.Tensor:
     """L_acc on (B, N, 22, 3) joints: squared error of the second differences along time (m per
     frame^2), mean over frames and joints. It matches the truth's acceleration rather than
     minimising it, so it penalises jitter without rewarding a glide."""
-    acc = lambda J: J[:, 2:] - 2.0 * J[:, 1:-1] + J[:, :-2]  # noqa: E731
-    return ((acc(J_pred) - acc(J_gt)) ** 2).sum(-1).mean()
+    return _difference_loss(J_pred, J_gt, 2)
+
+
+def _difference_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, order: int) -> torch.Tensor:
+    """Squared distance of the ``order``-th differences along time (dim 1), summed over x, y, z,
+    mean over the rest: order 1 is L_vel, 2 is L_acc."""
+    return ((torch.diff(J_pred, n=order, dim=1) - torch.diff(J_gt, n=order, dim=1)) ** 2).sum(-1).mean()
 
 
 def foot_contact_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, dt: float) -> torch.Tensor:
@@ -467,7 +472,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
             compare_configs(resume, cfg, get_config(model_config))
         stats = ck["stats_obj"]
         step0 = int(ck["step"])
-        history = list((ck.get("extra") or {}).get("history") or [])
+        history = prior_stages(ck)
         if ck.get("optimizer") is None:
             raise InputError(resume, "checkpoint has no optimizer state (an inference export?); it can not be resumed")
     else:

@@ -3,8 +3,9 @@
     python scripts/ship_checkpoint.py RUN_DIR [RUN_DIR ...] --corpus CORPUS_DIR [--benchmark results.json]
 
 A model trained in stages (a first run, then runs started from it with ``--init``) is given as
-its runs in order. Reads the last run's ``checkpoint.pt`` (written by ``scripts/train_corpus.py``)
-and every run's ``config.json`` and ``log.jsonl``, and writes
+its runs in order. Reads the last run's ``checkpoint.pt`` (written by ``scripts/train_corpus.py``;
+the training stages it carries give every stage's settings) and every run's ``log.jsonl``, and
+writes
 
 * ``scenemi/assets/scenemi_cpu.safetensors``: the EMA weights stored as float16 (loaded back
   into float32 parameters) with the normalisation statistics and both configurations;
@@ -86,12 +87,11 @@ def main() -> None:
 
     ck = load_checkpoint(args.runs[-1] / "checkpoint.pt")
     cfg, tcfg = ck["model_config_obj"], ck["train_config"]
-    tcfgs = [json.loads((r / "config.json").read_text())["train"] for r in args.runs]
+    tcfgs = [h["train_config"] for h in training_history(ck)]      # the stages the weights carry
+    if len(tcfgs) != len(args.runs):
+        raise SystemExit(f"{args.runs[-1]} was trained in {len(tcfgs)} stage(s); give that many runs, first stage first")
     logs = [[json.loads(line) for line in (r / "log.jsonl").read_text().splitlines() if line.strip()]
             for r in args.runs]
-    if len(training_history(ck)) != len(args.runs):
-        raise SystemExit(f"{args.runs[-1]} was trained in {len(training_history(ck))} stage(s); "
-                         f"give that many runs, first stage first")
     step = sum(t["steps"] for t in tcfgs)
     rebuild = rebuild_command(tcfgs, args.room_fraction)
     corpus = json.loads((args.corpus / "corpus.json").read_text())

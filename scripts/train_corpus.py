@@ -34,8 +34,8 @@ def main() -> None:
     ap.add_argument("--init", type=Path, help="start from these weights (e.g. scenemi/assets/scenemi_cpu.safetensors) "
                                               "with a fresh optimizer")
     ap.add_argument("--save-every", type=int)
-    ap.add_argument("--lambda-foot", type=float, help="weight of MDM's foot-contact loss (preset: cpu 50)")
-    ap.add_argument("--lambda-acc", type=float, help="weight of the joint-acceleration loss")
+    ap.add_argument("--lambda-foot", type=float, help="weight of MDM's foot-contact loss (preset: cpu 100)")
+    ap.add_argument("--lambda-acc", type=float, help="weight of the joint-acceleration loss (preset: cpu 40)")
     ap.add_argument("--warmup-steps", type=int)
     ap.add_argument("--threads", type=int)
     ap.add_argument("--device")
