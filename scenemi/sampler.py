@@ -27,6 +27,10 @@ frames past the end are free and dropped. Over each overlap the committed and th
 are cross-faded (6D rotations and translation, linear weights), so there is no seam. Each window
 is canonicalised at its first key (the first frame for k > 0); the result is mapped back to the
 world frame and its joints are FK of its rotations on the subject skeleton.
+
+**Feet** (``foot_lock``, on by default): the whole result then goes once through the
+foot-contact clean-up of :mod:`scenemi.footlock` (planted toes held still by two-bone leg IK;
+keys met exactly stay exact); ``meta['foot_lock']`` records its thresholds and what it did.
 """
 from __future__ import annotations
 
@@ -42,6 +46,8 @@ from . import rotations as rot
 from .checkpoint import ModelBundle, checkpoint_or_default, load_model
 from .diffusion import DDIMSampler
 from .errors import InputError
+from .footlock import DEFAULT as FOOT_LOCK_DEFAULT
+from .footlock import FootLockConfig, foot_lock_motion
 from .features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
 from .motion import Motion
 from .scene import Scene, load_scene
@@ -313,11 +319,13 @@ class _State:
         ex = (final_imp & w["user"])[real]
         self.exact[fr[ex]] = True
 
-    def motion(self, meta: dict) -> Motion:
+    def motion(self, meta: dict, foot_lock: FootLockConfig | None) -> Motion:
         seq = self.seq
         ex = self.exact
         self.rot[ex], self.tr[ex] = seq.local_rotmats[ex], seq.transl[ex]
-        return Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta)
+        meta["exact_frames"] = np.flatnonzero(ex).tolist()
+        out = Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta)
+        return foot_lock_motion(out, foot_lock) if foot_lock is not None else out
 
 
 def _resolve_model(model, device) -> ModelBundle:
@@ -331,7 +339,8 @@ def _resolve_model(model, device) -> ModelBundle:
 
 def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100, guidance: float = 2.5,
                    t_star: int | None = None, eta: float | None = None, overlap: int = DEFAULT_OVERLAP,
-                   device=None, body=None, progress: bool = False) -> list[Motion]:
+                   device=None, body=None, progress: bool = False,
+                   foot_lock: bool | FootLockConfig = True) -> list[Motion]:
     """In-between several key sequences, their k-th windows denoised together in one batch."""
     bundle = _resolve_model(model, device)
     cfg = bundle.config
@@ -385,14 +394,20 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                 "scene": "given" if st.has_scene else "none", "model": bundle.source, "model_config": cfg.name}
         if not st.has_scene:
             meta["scene_note"] = NO_SCENE_MESSAGE
-        out.append(st.motion(meta))
+        out.append(st.motion(meta, _foot_lock_config(foot_lock)))
     return out
+
+
+def _foot_lock_config(foot_lock) -> FootLockConfig | None:
+    if isinstance(foot_lock, FootLockConfig):
+        return foot_lock
+    return FOOT_LOCK_DEFAULT if foot_lock else None
 
 
 def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: int | None = None,
               steps: int = 100, guidance: float = 2.5, t_star: int | None = None, eta: float | None = None,
               seed: int = 0, overlap: int = DEFAULT_OVERLAP, device=None, skeleton: Skeleton | None = None,
-              body=None, progress: bool = False) -> Motion:
+              body=None, progress: bool = False, foot_lock: bool | FootLockConfig = True) -> Motion:
     """Scene-aware motion in-betweening (SceneMI) of key poses, any length, in the world frame.
 
     Args:
@@ -410,6 +425,8 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         guidance: classifier-free guidance scale w on the global scene (paper: 2.5).
         t_star: T*, keys imputed while t >= T* (default: the model's, 20 for a noise-aware model).
         seed: the result is a deterministic function of the inputs and the seed.
+        foot_lock: clean up foot sliding after sampling (:mod:`scenemi.footlock`; True: its
+            default thresholds, a :class:`FootLockConfig`, or False for the raw samples).
     Returns:
         a :class:`Motion` of ``length`` frames, world frame; joints are FK of its rotations.
     """
@@ -420,4 +437,4 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         raise InputError(None, f"key frames are at {seq.fps:g} fps; the model works at {bundle.config.fps:g} fps "
                                "(resample first)")
     return inbetween_many([seq], bundle, steps=steps, guidance=guidance, t_star=t_star, eta=eta, overlap=overlap,
-                          body=body, progress=progress)[0]
+                          body=body, progress=progress, foot_lock=foot_lock)[0]

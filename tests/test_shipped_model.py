@@ -11,7 +11,9 @@ from scenemi.baselines import interpolate, noisy_keys
 from scenemi.body import ASSET_DIR
 from scenemi.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_checkpoint, load_model, training_history
 from scenemi.retarget import import_motion
+from scenemi.footlock import detect_plants, foot_lock_motion
 from scenemi.sampler import inbetween
+from scenemi.skeleton import FOOT_JOINTS
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
@@ -49,15 +51,31 @@ def test_shipped_model_inbetweens_real_mocap(shipped, walk):
     err = lambda m: float(np.linalg.norm(m.joints - walk.joints, axis=-1).mean())  # noqa: E731
     lerp = interpolate(kin, keys)
     # from noisy keys every 15 frames: nearer the truth than interpolation of the same keys
-    # (2.8 vs 5.6 cm seen), keys within 3 cm (2.0 seen)
+    # (2.7 vs 5.6 cm seen), keys within 3 cm (1.8 seen)
     assert err(out) < 0.8 * err(lerp), (err(out), err(lerp))
     assert M.mpje_key(out.joints, walk.joints, keys) < 0.03
-    # and it steps like the real walk instead of gliding: feet planted (skating 0.07 vs 0.83 seen),
-    # jerk within 25% of the truth's (120 vs 119 m/s^3 seen)
+    # and it steps like the real walk instead of gliding: feet planted (skating 0.05 vs 0.83 seen),
+    # jerk within 25% of the truth's (128 vs 119 m/s^3 seen; 120 before the foot-contact clean-up)
     fs_out, fs_lerp = M.foot_skating(out.joints, 30.0), M.foot_skating(lerp.joints, 30.0)
     assert fs_out < 0.25 * fs_lerp, (fs_out, fs_lerp)
     j_gt, j_out = M.jerk(walk.joints, 30.0), M.jerk(out.joints, 30.0)
     assert abs(j_out / j_gt - 1) < 0.25, (j_out, j_gt)
+
+
+def test_foot_lock_is_the_default_and_a_post_process(shipped, walk):
+    keys = np.arange(0, 121, 15)
+    kin = noisy_keys(walk, keys, 1.0, seed=0)
+    out = inbetween(kin, keys, model=shipped, steps=20, seed=0)
+    raw = inbetween(kin, keys, model=shipped, steps=20, seed=0, foot_lock=False)
+    assert "foot_lock" in out.meta and "foot_lock" not in raw.meta
+    assert np.allclose(foot_lock_motion(raw).local_rotmats, out.local_rotmats, atol=1e-12)
+    assert np.array_equal(raw.transl, out.transl)
+    # planted toes (the truth's plants) slide less after the clean-up (median 0.001 vs 0.17 m/s seen;
+    # the truth's 0.03)
+    toe = list(FOOT_JOINTS)
+    planted = np.stack([detect_plants(walk.joints[:, f], 30.0) for f in toe], 1)
+    speed = lambda m: float(np.median((np.linalg.norm(np.gradient(m.joints[:, toe, :2], axis=0), axis=-1) * 30.0)[planted]))  # noqa: E731
+    assert speed(out) < 0.5 * speed(raw), (speed(out), speed(raw))
 
 
 def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
@@ -74,6 +92,11 @@ def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
     res = a.func(a)
     assert res["frames"] == 125 and res["keys"] == 10 and res["max_key_error_m"] < 1e-4   # T* = 0: keys met
     assert (tmp_path / "walk.bvh").read_text().startswith("HIERARCHY")
+    assert res["foot_lock"]["speed"] == 1.5 and len(res["foot_lock"]["planted_fraction"]) == 2
+    a = p.parse_args(["sample", "--keyframes", str(fixtures / "mocap" / "bandai_walk_normal_125.bvh"), "--every", "15",
+                      "--out", str(tmp_path / "raw.npz"), "--steps", "10", "--no-foot-lock", "--no-progress",
+                      "--device", "cpu"])
+    assert a.func(a)["foot_lock"] is False
 
 
 def test_manifest_rebuild_matches_the_stages(shipped):
