@@ -12,6 +12,9 @@ disjoint from training's) and the collision metrics, counted against the furnitu
     clean_60   clean keys every 60 frames        clean_15   clean keys every 15 frames
     noisy_3    noisy keys (l = 1) every 3 frames  noisy_15   noisy keys (l = 1) every 15 frames
 
+SceneMI rows are what ``scenemi.sampler.inbetween`` returns by default, i.e. after the foot-contact
+clean-up (:mod:`scenemi.footlock`); the ``*_raw`` rows are the same samples before it (the
+clean-up is a post-process, so both come from one sampling run). The checks use the default rows.
 MPJE is against the clean ground truth. ``--full-steps-windows`` windows are also sampled with
 the full 1000-step sampler, to compare it with the respaced one. Prints a Markdown table and
 writes the numbers to ``--out`` (JSON), with the pass/fail of each target of the benchmark's
@@ -31,6 +34,7 @@ import torch
 from scenemi import metrics as M
 from scenemi.baselines import interpolate, noisy_keys
 from scenemi.body import BodyModel
+from scenemi.footlock import foot_lock_motion
 from scenemi.motion import Motion
 
 WINDOW = 121
@@ -79,6 +83,7 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
     from scenemi.skeleton import FOOT_JOINTS, PARENTS
 
     colors = {"ground_truth": "0.45", "interpolation": "tab:orange", "scenemi_no_scene": "tab:blue",
+              "scenemi_no_scene_raw": "tab:purple",
               "scenemi": "tab:green"}
     fps = gt.fps
     toe = FOOT_JOINTS[0]
@@ -103,7 +108,7 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
     p = gt.joints[:, 0, :2]
     d = p[-1] - p[0]
     d = d / (np.linalg.norm(d) + 1e-9) if np.linalg.norm(d) > 0.2 else np.array([1.0, 0.0])
-    for name, m in {"ground_truth": gt, **{k: v for k, v in runs.items() if k != "interpolation"}}.items():
+    for name, m in {"ground_truth": gt, **{k: v for k, v in runs.items() if k in ("scenemi_no_scene", "scenemi")}}.items():
         for f in range(0, len(m), 20):
             j = m.joints[f]
             u = (j[:, :2] - p[0]) @ d
@@ -123,13 +128,20 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
 
 
 def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body, seeds=None) -> list[Motion]:
-    """SceneMI on every window, batched (window i seeded with seeds[i], default i: the same result
-    as one by one)."""
+    """Raw SceneMI samples (no foot lock) of every window, batched (window i seeded with seeds[i],
+    default i: the same result as one by one)."""
     from scenemi.sampler import inbetween_many, prepare_keys
 
     seeds = range(len(kins)) if seeds is None else seeds
     seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=int(i)) for i, k, s in zip(seeds, kins, scenes)]
-    return inbetween_many(seqs, bundle, steps=steps, body=body)
+    return inbetween_many(seqs, bundle, steps=steps, body=body, foot_lock=False)
+
+
+def with_foot_lock(motions):
+    """What ``inbetween`` returns by default: the raw samples after the foot-contact clean-up."""
+    if isinstance(motions, dict):
+        return {i: foot_lock_motion(m) for i, m in motions.items()}
+    return [foot_lock_motion(m) for m in motions]
 
 
 def checks(summary: dict, steps: int) -> list[dict]:
@@ -226,12 +238,17 @@ def main() -> None:
         kins = [noisy_keys(gt, keys, level, seed=i) if level > 0 else gt for i, gt in enumerate(gts)]
         runs = {"ground_truth": gts, "interpolation": [interpolate(k, keys) for k in kins]}
         t0 = time.perf_counter()
-        runs["scenemi_no_scene"] = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body)
+        raw = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body)
         timings[f"{name}/no_scene"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        runs["scenemi_no_scene"] = with_foot_lock(raw)
+        timings[f"{name}/foot_lock"] = time.perf_counter() - t0
+        runs["scenemi_no_scene_raw"] = raw
         if rooms:
             t0 = time.perf_counter()
-            runs["scenemi"] = run_scenemi(bundle, kins, keys, rooms, args.steps, body)
+            raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body)
             timings[f"{name}/scene"] = time.perf_counter() - t0
+            runs["scenemi"], runs["scenemi_raw"] = with_foot_lock(raw), raw
         if nfull:
             main_run = "scenemi" if rooms else "scenemi_no_scene"
             t0 = time.perf_counter()
@@ -239,14 +256,14 @@ def main() -> None:
                                [rooms[i] if rooms else None for i in full_idx], bundle.config.diffusion_steps, body,
                                seeds=full_idx)
             timings[f"{name}/1000_steps"] = time.perf_counter() - t0
-            runs["scenemi_1000_steps"] = dict(zip(full_idx.tolist(), full))
+            runs["scenemi_1000_steps"] = with_foot_lock(dict(zip(full_idx.tolist(), full)))
             runs[f"scenemi_{args.steps}_steps_same_windows"] = {i: runs[main_run][i] for i in full_idx.tolist()}
         if args.figures:
             args.figures.mkdir(parents=True, exist_ok=True)
             i = min(args.figure_window, len(gts) - 1)
             plot_example(args.figures / f"inbetween_{name}.png",
                          f"{name}: keys every {interval} frames, noise l = {level:g}; test window {windows[i][0]}",
-                         gts[i], {k: v[i] for k, v in runs.items() if k in ("interpolation", "scenemi_no_scene", "scenemi")},
+                         gts[i], {k: v[i] for k, v in runs.items() if k in ("interpolation", "scenemi_no_scene_raw", "scenemi_no_scene", "scenemi")},
                          keys)
             if rooms:
                 from scenemi.rooms import render_room

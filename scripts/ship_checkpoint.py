@@ -129,8 +129,11 @@ def main() -> None:
     ]
     if args.benchmark:
         b = json.loads(args.benchmark.read_text())
-        card += ["", f"## Benchmark ({b['windows']} test windows, {b['steps']} respaced steps, {b['machine']})", "",
-                 "| setting | method | foot skating | jerk | MPJE key | MPJE all | collision ratio |",
+        card += ["", f"## Benchmark ({b['windows']} test windows, {b['steps']} respaced steps, {b['machine']})", ""]
+        if any(m.endswith("_raw") for methods in b["summary"].values() for m in methods):
+            card += ["SceneMI rows are what `scenemi.inbetween` returns (after the foot-contact clean-up); "
+                     "`*_raw` rows are the same samples before it.", ""]
+        card += ["| setting | method | foot skating | jerk | MPJE key | MPJE all | collision ratio |",
                  "|---|---|---|---|---|---|---|"]
         for setting, methods in b["summary"].items():
             for method, v in methods.items():
