@@ -2,7 +2,8 @@
 features, SceneMI full; clean and noisy keys at several intervals; the paper's metrics.
 
     python benchmarks/inbetween.py --corpus CORPUS_DIR [--model CKPT] [--furniture FURNITURE_DIR]
-        [--split test] [--windows 24] [--steps 100] [--full-steps-windows 4] [--out results.json]
+        [--split test] [--windows 24] [--steps 100] [--full-steps-windows 4] [--full-eta 1]
+        [--out results.json]
 
 Windows of 121 frames are cut from the split's clips (non-overlapping, at most ``--windows``,
 spread over the clips). With ``--furniture`` each window gets a held-out synthetic room (seeds
@@ -127,14 +128,15 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
     plt.close(fig)
 
 
-def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body, seeds=None) -> list[Motion]:
+def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body, seeds=None,
+                eta=None) -> list[Motion]:
     """Raw SceneMI samples (no foot lock) of every window, batched (window i seeded with seeds[i],
     default i: the same result as one by one)."""
     from scenemi.sampler import inbetween_many, prepare_keys
 
     seeds = range(len(kins)) if seeds is None else seeds
     seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=int(i)) for i, k, s in zip(seeds, kins, scenes)]
-    return inbetween_many(seqs, bundle, steps=steps, body=body, foot_lock=False)
+    return inbetween_many(seqs, bundle, steps=steps, body=body, foot_lock=False, eta=eta)
 
 
 def with_foot_lock(motions):
@@ -198,6 +200,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--full-steps-windows", type=int, default=4, help="windows (spread over the list) also "
                                                                         "sampled with all 1000 steps")
+    ap.add_argument("--full-eta", type=float, default=1.0, help="eta of the 1000-step sampler (1: the paper's "
+                                                                     "ancestral DDPM; 0: deterministic DDIM)")
     ap.add_argument("--settings", default=",".join(SETTINGS))
     ap.add_argument("--threads", type=int)
     ap.add_argument("--figures", type=Path, help="write one PNG per setting (the first window) into this folder")
@@ -254,7 +258,7 @@ def main() -> None:
             t0 = time.perf_counter()
             full = run_scenemi(bundle, [kins[i] for i in full_idx], keys,
                                [rooms[i] if rooms else None for i in full_idx], bundle.config.diffusion_steps, body,
-                               seeds=full_idx)
+                               seeds=full_idx, eta=args.full_eta)
             timings[f"{name}/1000_steps"] = time.perf_counter() - t0
             runs["scenemi_1000_steps"] = with_foot_lock(dict(zip(full_idx.tolist(), full)))
             runs[f"scenemi_{args.steps}_steps_same_windows"] = {i: runs[main_run][i] for i in full_idx.tolist()}
@@ -283,7 +287,7 @@ def main() -> None:
     verdicts = checks(summary, args.steps)
     report = {"machine": f"{platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}",
               "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "windows": len(windows),
-              "steps": args.steps, "rooms": bool(rooms), "constants": M.CONSTANTS,
+              "steps": args.steps, "full_eta": args.full_eta, "rooms": bool(rooms), "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
               "summary": summary, "checks": verdicts, "per_window": results}
     if args.out:
