@@ -128,12 +128,13 @@ def plant_path(toe: np.ndarray, a: int, b: int, anchors=(),
 
 def displacement(toe: np.ndarray, planted: np.ndarray, exact: np.ndarray | None = None,
                  blend: int = DEFAULT.blend, max_correction: float = DEFAULT.max_correction,
-                 reachable=None) -> np.ndarray:
+                 reachable=None, held: np.ndarray | None = None) -> np.ndarray:
     """Step 2: the wanted horizontal toe displacement (T, 2) of one foot: path - toe on each
     plant (:func:`plant_path`), 0 at exact frames; in a gap between such frames the values at
     its two ends ease to 0 over ``blend`` frames (smoothstep), or are interpolated across a gap
     shorter than two blends. ``reachable(a, b, d)``, when given, vetoes a plant whose
-    correction d (b - a, 2) the leg cannot follow."""
+    correction d (b - a, 2) the leg cannot follow. ``held`` (T,) bool, when given, is set to the
+    plants kept."""
     T = len(toe)
     d = np.zeros((T, 2))
     planted = planted.copy()
@@ -155,6 +156,8 @@ def displacement(toe: np.ndarray, planted: np.ndarray, exact: np.ndarray | None 
             planted[a:b] = False
         else:
             d[a:b] = path - toe[a:b, :2]
+    if held is not None:
+        held[:] = planted
     # the frames in between: eased from the neighbouring plants' values (0 at exact frames)
     known = planted.copy()
     if exact is not None:
@@ -222,15 +225,16 @@ def foot_lock(local_rotmats: np.ndarray, transl: np.ndarray, skeleton: Skeleton,
         exact: (T,) bool, frames whose pose must not change (keys met exactly); a plant on or
             near one passes through the toe position there.
     Returns:
-        (local_rotmats, info): the corrected rotations and, per foot (left, right), the planted
-        fraction of frames and the largest toe correction (m).
+        (local_rotmats, info): the corrected rotations and, per foot (left, right), the fraction
+        of frames detected as planted, the fraction held (plants not left alone) and the largest
+        toe correction (m).
     """
     L = torch.as_tensor(np.asarray(local_rotmats, np.float64))
     J, G = forward_kinematics(L, torch.as_tensor(np.asarray(transl, np.float64)), torch.as_tensor(skeleton.offsets))
     Jn = J.numpy()
     ex = None if exact is None else np.asarray(exact, bool)
     out = L.clone()
-    info = {"planted_fraction": [], "max_correction_m": []}
+    info = {"planted_fraction": [], "held_fraction": [], "max_correction_m": []}
     for leg in LEGS:
         h, k, a, f = leg
         planted = detect_plants(Jn[:, f], fps, cfg)
@@ -241,9 +245,11 @@ def foot_lock(local_rotmats: np.ndarray, transl: np.ndarray, skeleton: Skeleton,
             to[:, :2] += corr
             return bool((np.linalg.norm(to, axis=-1) - leg_len[s0:s1]).max() <= cfg.reach_tolerance)
 
-        d = displacement(Jn[:, f], planted, ex, cfg.blend, cfg.max_correction, reachable)
+        held = np.zeros(len(planted), bool)
+        d = displacement(Jn[:, f], planted, ex, cfg.blend, cfg.max_correction, reachable, held)
         size = np.linalg.norm(d, axis=-1)
         info["planted_fraction"].append(round(float(planted.mean()), 4) if len(d) else 0.0)
+        info["held_fraction"].append(round(float(held.mean()), 4) if len(d) else 0.0)
         info["max_correction_m"].append(round(float(size.max()), 4) if len(d) else 0.0)
         idx = torch.as_tensor(np.flatnonzero(size > 1e-6))
         if not len(idx):

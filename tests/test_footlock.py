@@ -120,6 +120,7 @@ def test_foot_lock_stops_the_slide_and_touches_only_the_legs(walk):
     out = Motion(L, m.transl, m.skeleton, m.fps, None, {})
     assert planted_speed(out, planted) < 0.03, planted_speed(out, planted)
     assert 0.3 < min(info["planted_fraction"]) and max(info["max_correction_m"]) < 0.12
+    assert info["held_fraction"] == info["planted_fraction"]   # a sway the legs can follow: all held
     # root and upper body untouched; exact frames identical; toe heights kept
     others = [j for j in range(22) if j not in LEG_JOINTS]
     assert np.array_equal(L[:, others], m.local_rotmats[:, others])
@@ -136,7 +137,7 @@ def test_foot_lock_motion_records_what_it_did(walk):
     m.meta["exact_frames"] = [0, 120]
     out = F.foot_lock_motion(m)
     fl = out.meta["foot_lock"]
-    assert fl["speed"] == F.DEFAULT.speed and len(fl["planted_fraction"]) == 2
+    assert fl["speed"] == F.DEFAULT.speed and len(fl["planted_fraction"]) == len(fl["held_fraction"]) == 2
     assert np.allclose(out.joints[[0, 120]], m.joints[[0, 120]], atol=1e-9)
     # a motion with nothing near the floor is returned unchanged
     high = Motion(walk.local_rotmats, walk.transl + [0.0, 0.0, 0.5], walk.skeleton, walk.fps, None, {})
