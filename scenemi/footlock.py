@@ -105,8 +105,8 @@ def plant_path(toe: np.ndarray, a: int, b: int, anchors=(),
     path is the least-squares constant-velocity line instead, which keeps the travel and removes
     the wobble. ``anchors`` (exact frames in or near the plant) are met: one (or several that
     agree within 1 cm) fixes the point or a point of the line; several that disagree give the
-    piecewise-linear path through them. None when even that path is more than ``max_correction`` from the toe somewhere (a foot
-    moving on a curve: not ours to straighten)."""
+    piecewise-linear path through them. None when even that path is more than
+    ``max_correction`` from the toe somewhere (a foot moving on a curve: not ours to straighten)."""
     xy = toe[a:b, :2]
     t = np.arange(a, b, dtype=np.float64)
     ex = np.asarray(anchors, int)
