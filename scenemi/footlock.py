@@ -15,9 +15,10 @@ stance). This pass removes the slide and touches the legs only:
    is as far (a foot moving on a curve), or if the leg could not follow (``reach_tolerance``).
    ``exact`` frames (keys the result meets exactly) on the plant, and those just outside it that
    the easing could only reach steeply (``MAX_EASE``), are met: the point or line passes
-   through them, and several that disagree give the piecewise-linear path through them. The wanted toe displacement d(t) is path - toe on a
-   plant and 0 at exact frames; in between it eases to 0 over ``blend`` frames (smoothstep),
-   or is interpolated across a gap shorter than two blends.
+   through them, and several that disagree give the piecewise-linear path through them. The
+   wanted toe displacement d(t) is path - toe on a plant and 0 at exact frames; in between it
+   eases to 0 over ``blend`` frames (smoothstep), or is interpolated across a gap shorter than
+   two blends.
 3. Two-bone IK: the ankle goes to ankle + d(t). The knee opens or closes about the leg plane's
    normal until hip-ankle has the wanted length, then the hip swings the leg onto the target by
    the smallest rotation; the ankle keeps its global orientation, so the toe moves by d(t).
