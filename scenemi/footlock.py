@@ -22,7 +22,9 @@ stance). This pass removes the slide and touches the legs only:
 3. Two-bone IK: the ankle goes to ankle + d(t). The knee opens or closes about the leg plane's
    normal until hip-ankle has the wanted length, then the hip swings the leg onto the target by
    the smallest rotation; the ankle keeps its global orientation, so the toe moves by d(t).
-   A target beyond the leg's reach is pulled back to 99.9% of it.
+   Near a straight knee (flexion under ``STRAIGHT``, faded) the knee angle is kept and only
+   the hip swings: there a mm of reach costs degrees of knee. A target beyond the leg's reach
+   is pulled back to 99.9% of it.
 
 The root, the upper body and the vertical motion are unchanged. All frames of a foot are solved
 in one batch. :data:`DEFAULT` holds the thresholds measured on held-out mocap (README).
