@@ -94,8 +94,9 @@ def detect_plants(toe: np.ndarray, fps: float, cfg: FootLockConfig = DEFAULT) ->
     return planted
 
 
-def _smoothstep(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0.0, 1.0)
+def _smoothstep(x):
+    """3x^2 - 2x^3 on x clipped to [0, 1]; numpy arrays or torch tensors."""
+    x = x.clip(0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
@@ -180,11 +181,6 @@ def displacement(toe: np.ndarray, planted: np.ndarray, exact: np.ndarray | None 
     return d
 
 
-def _smoothstep_t(x: torch.Tensor) -> torch.Tensor:
-    x = x.clamp(0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
-
-
 def two_bone_ik(G: torch.Tensor, J: torch.Tensor, leg: tuple[int, int, int, int], target: torch.Tensor):
     """Step 3: global rotations of hip and knee (n, 3, 3) that put the ankle at ``target``
     (n, 3), from global rotations G (n, 22, 3, 3) and joints J (n, 22, 3). The knee bends
@@ -202,7 +198,7 @@ def two_bone_ik(G: torch.Tensor, J: torch.Tensor, leg: tuple[int, int, int, int]
     # the knee angle is singular in the hip-ankle distance where the leg is straight (a mm of
     # reach costs degrees of knee): there the knee is left as it is and the hip swing does the rest
     flex = math.pi - torch.arccos(cos_now)
-    bend = _smoothstep_t((flex - STRAIGHT[0]) / (STRAIGHT[1] - STRAIGHT[0]))
+    bend = _smoothstep((flex - STRAIGHT[0]) / (STRAIGHT[1] - STRAIGHT[0]))
     opening = (torch.arccos(cos_new) - torch.arccos(cos_now)) * bend
     n = torch.cross(thigh, shin, dim=-1)
     hinge = G[:, k] @ torch.tensor([1.0, 0.0, 0.0], dtype=G.dtype)

@@ -353,6 +353,7 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
     if not math.isfinite(guidance) or guidance < 0:
         raise InputError(None, f"guidance must be a finite number >= 0, got {guidance}")
     pin_ends = cfg.pin_ends
+    lock = _foot_lock_config(foot_lock)
     if any(scene_has_geometry(s.scene) for s in sequences) and body is None:
         from .body import BodyModel
 
@@ -394,7 +395,7 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                 "scene": "given" if st.has_scene else "none", "model": bundle.source, "model_config": cfg.name}
         if not st.has_scene:
             meta["scene_note"] = NO_SCENE_MESSAGE
-        out.append(st.motion(meta, _foot_lock_config(foot_lock)))
+        out.append(st.motion(meta, lock))
     return out
 
 
