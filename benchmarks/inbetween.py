@@ -13,9 +13,10 @@ disjoint from training's) and the collision metrics, counted against the furnitu
     clean_60   clean keys every 60 frames        clean_15   clean keys every 15 frames
     noisy_3    noisy keys (l = 1) every 3 frames  noisy_15   noisy keys (l = 1) every 15 frames
 
-SceneMI rows are what ``scenemi.sampler.inbetween`` returns by default, i.e. after the foot-contact
-clean-up (:mod:`scenemi.footlock`); the ``*_raw`` rows are the same samples before it (the
-clean-up is a post-process, so both come from one sampling run). The checks use the default rows.
+SceneMI rows are what ``scenemi.sampler.inbetween`` returns by default, i.e. after the key-seam
+smoothing (:mod:`scenemi.seams`) and the foot-contact clean-up (:mod:`scenemi.footlock`); the
+``*_raw`` rows are the same samples before both (they are post-processes, so both rows come from
+one sampling run). The checks use the default rows.
 MPJE is against the clean ground truth. ``--full-steps-windows`` windows are also sampled with
 the full 1000-step sampler, to compare it with the respaced one. Prints a Markdown table and
 writes the numbers to ``--out`` (JSON), with the pass/fail of each target of the benchmark's
@@ -36,6 +37,7 @@ from scenemi import metrics as M
 from scenemi.baselines import interpolate, noisy_keys
 from scenemi.body import BodyModel
 from scenemi.footlock import foot_lock_motion
+from scenemi.seams import smooth_seams_motion
 from scenemi.motion import Motion
 
 WINDOW = 121
@@ -136,14 +138,34 @@ def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int
 
     seeds = range(len(kins)) if seeds is None else seeds
     seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=int(i)) for i, k, s in zip(seeds, kins, scenes)]
-    return inbetween_many(seqs, bundle, steps=steps, body=body, foot_lock=False, eta=eta)
+    return inbetween_many(seqs, bundle, steps=steps, body=body, seam_smoothing=False, foot_lock=False, eta=eta)
 
 
-def with_foot_lock(motions):
-    """What ``inbetween`` returns by default: the raw samples after the foot-contact clean-up."""
+def post_processed(motions):
+    """What ``inbetween`` returns by default: the raw samples after the key-seam smoothing and
+    the foot-contact clean-up."""
     if isinstance(motions, dict):
-        return {i: foot_lock_motion(m) for i, m in motions.items()}
-    return [foot_lock_motion(m) for m in motions]
+        return {i: foot_lock_motion(smooth_seams_motion(m)) for i, m in motions.items()}
+    return [foot_lock_motion(smooth_seams_motion(m)) for m in motions]
+
+
+def jerk_by_key_distance(motions: list[Motion], keys: np.ndarray) -> dict[str, float]:
+    """Mean jerk (m/s^3) of the 4-frame spans t..t+3, by the distance of the span's centre
+    t + 1.5 to the nearest key: where the network's frames meet a key shows up at 0.5."""
+    js = [np.linalg.norm(np.diff(m.joints, 3, axis=0), axis=-1).mean(-1) * m.fps ** 3 for m in motions]
+    n = min(len(j) for j in js)
+    dist = np.abs(np.arange(n)[:, None] + 1.5 - np.asarray(keys)[None]).min(1)
+    mean = np.mean([j[:n] for j in js], 0)
+    return {f"{d:g}": round(float(mean[dist == d].mean()), 1) for d in np.unique(dist)}
+
+
+def loses(metric: str, resp: float, full: float, truth: float | None) -> bool:
+    """Whether the respaced sampler is more than 10% worse than the full one on ``metric``:
+    higher is worse for the error metrics; for accel and jerk, which real motion has too, further
+    from the truth's value (on the same windows) by more than 10% of it."""
+    if metric in ("accel", "jerk"):
+        return truth is not None and abs(resp - truth) - abs(full - truth) > 0.10 * abs(truth)
+    return resp - full > 0.10 * max(abs(full), 1e-9) and resp - full > 1e-4
 
 
 def checks(summary: dict, steps: int) -> list[dict]:
@@ -181,12 +203,11 @@ def checks(summary: dict, steps: int) -> list[dict]:
             a, b = s["scenemi"]["collision_frame_ratio"], s["scenemi_no_scene"]["collision_frame_ratio"]
             add(f"{setting}: collision frame ratio lower with scene features", a < b, f"{a:.4f} vs {b:.4f}")
         full, resp = s.get("scenemi_1000_steps"), s.get(f"scenemi_{steps}_steps_same_windows")
+        gt = s.get("ground_truth_same_windows", {})
         if full and resp:
-            worst = {k: abs(resp[k] - full[k]) / max(abs(full[k]), 1e-9) for k in KEYS_REPORTED if k in full}
-            lost = sorted(k for k, r in worst.items() if r > 0.10)
-            add(f"{setting}: {steps} respaced steps within 10% of 1000 steps", not lost,
-                "all metrics" if not lost else "off by more than 10%: " + ", ".join(
-                    f"{k} {resp[k]:.4g} vs {full[k]:.4g}" for k in lost))
+            lost = [k for k in KEYS_REPORTED if k in full and loses(k, resp[k], full[k], gt.get(k))]
+            add(f"{setting}: {steps} respaced steps lose no metric by more than 10% to 1000 steps", not lost,
+                "none lost" if not lost else "lost: " + ", ".join(f"{k} {resp[k]:.4g} vs {full[k]:.4g}" for k in lost))
     return out
 
 
@@ -232,6 +253,7 @@ def main() -> None:
 
     results: dict[str, dict[str, list[dict]]] = {}
     timings: dict[str, float] = {}
+    jerk_near_keys: dict[str, dict[str, dict[str, float]]] = {}
     t_all = time.perf_counter()
     gts = [w for _, w in windows]
     nfull = min(args.full_steps_windows, len(windows))
@@ -245,14 +267,14 @@ def main() -> None:
         raw = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body)
         timings[f"{name}/no_scene"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        runs["scenemi_no_scene"] = with_foot_lock(raw)
-        timings[f"{name}/foot_lock"] = time.perf_counter() - t0
+        runs["scenemi_no_scene"] = post_processed(raw)
+        timings[f"{name}/post_process"] = time.perf_counter() - t0
         runs["scenemi_no_scene_raw"] = raw
         if rooms:
             t0 = time.perf_counter()
             raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body)
             timings[f"{name}/scene"] = time.perf_counter() - t0
-            runs["scenemi"], runs["scenemi_raw"] = with_foot_lock(raw), raw
+            runs["scenemi"], runs["scenemi_raw"] = post_processed(raw), raw
         if nfull:
             main_run = "scenemi" if rooms else "scenemi_no_scene"
             t0 = time.perf_counter()
@@ -260,8 +282,9 @@ def main() -> None:
                                [rooms[i] if rooms else None for i in full_idx], bundle.config.diffusion_steps, body,
                                seeds=full_idx, eta=args.full_eta)
             timings[f"{name}/1000_steps"] = time.perf_counter() - t0
-            runs["scenemi_1000_steps"] = with_foot_lock(dict(zip(full_idx.tolist(), full)))
+            runs["scenemi_1000_steps"] = post_processed(dict(zip(full_idx.tolist(), full)))
             runs[f"scenemi_{args.steps}_steps_same_windows"] = {i: runs[main_run][i] for i in full_idx.tolist()}
+            runs["ground_truth_same_windows"] = {i: gts[i] for i in full_idx.tolist()}
         if args.figures:
             args.figures.mkdir(parents=True, exist_ok=True)
             i = min(args.figure_window, len(gts) - 1)
@@ -280,6 +303,8 @@ def main() -> None:
             for i, mo in (motions.items() if isinstance(motions, dict) else enumerate(motions)):
                 scene = furniture[i] if rooms else None
                 res.setdefault(method, []).append({"window": windows[i][0], **evaluate(mo, gts[i], keys, body, scene)})
+        jerk_near_keys[name] = {m: jerk_by_key_distance(runs[m], keys)
+                                for m in ("ground_truth", "scenemi_no_scene_raw", "scenemi_no_scene")}
         print(f"{name}: {len(gts)} windows, {time.perf_counter() - t_all:.0f} s so far", flush=True)
 
     summary = {name: {method: M.aggregate([{k: v for k, v in r.items() if k != "window"} for r in rows])
@@ -289,7 +314,8 @@ def main() -> None:
               "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "windows": len(windows),
               "steps": args.steps, "full_eta": args.full_eta, "rooms": bool(rooms), "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
-              "summary": summary, "checks": verdicts, "per_window": results}
+              "summary": summary, "checks": verdicts, "jerk_by_key_distance": jerk_near_keys,
+              "per_window": results}
     if args.out:
         args.out.write_text(json.dumps(report, indent=1))
     print(f"\n{len(windows)} windows of {WINDOW} frames, split '{args.split}', {args.steps} respaced steps\n")

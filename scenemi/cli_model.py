@@ -147,14 +147,15 @@ def _sample(args) -> dict:
     t0 = time.perf_counter()
     out = inbetween(motion, keys, scene=scene, model=bundle, length=args.length, steps=args.steps,
                     guidance=args.guidance, t_star=args.t_star, eta=args.eta, seed=args.seed,
-                    progress=not args.no_progress, foot_lock=not args.no_foot_lock)
+                    progress=not args.no_progress,
+                    seam_smoothing=not args.no_seam_smoothing, foot_lock=not args.no_foot_lock)
     secs = time.perf_counter() - t0
     export_motion(args.out, out)
     return {"output": args.out, "frames": len(out), "keys": len(out.meta["key_frames"]),
             "windows": out.meta["windows"], "scene": out.meta["scene"], "steps": args.steps,
             "guidance": args.guidance, "t_star": out.meta["t_star"], "seconds": round(secs, 2),
             "device": str(bundle.device), "max_key_error_m": _key_error(out, motion, np),
-            "foot_lock": out.meta.get("foot_lock", False)}
+            "seam_smoothing": out.meta.get("seam_smoothing", False), "foot_lock": out.meta.get("foot_lock", False)}
 
 
 def _key_error(out, motion, np) -> float | None:
@@ -205,6 +206,8 @@ def add_sample_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--t-star", type=int, help="T*: keys imputed while t >= T* (default: the model's)")
     p.add_argument("--eta", type=float, help="DDIM eta (default 0; 1 with --steps 1000 = ancestral DDPM)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-seam-smoothing", action="store_true",
+                   help="no key-seam smoothing (the poses around each key as the network made them)")
     p.add_argument("--no-foot-lock", action="store_true", help="keep the raw samples: no foot-contact clean-up")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda[:N]")
     p.add_argument("--no-progress", action="store_true")

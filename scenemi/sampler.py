@@ -28,8 +28,12 @@ are cross-faded (6D rotations and translation, linear weights), so there is no s
 is canonicalised at its first key (the first frame for k > 0); the result is mapped back to the
 world frame and its joints are FK of its rotations on the subject skeleton.
 
-**Feet** (``foot_lock``, on by default): the whole result then goes once through the
-foot-contact clean-up of :mod:`scenemi.footlock` (planted toes held still by two-bone leg IK;
+**Key seams** (``seam_smoothing``, on by default): the whole result then goes once through the
+key-seam smoothing of :mod:`scenemi.seams` (poses near each key and near the last frame each
+window inherited, ``meta['window_seams']``, smoothed over a few frames, so they do not stand out
+of the network's frames; exact keys stay exact); ``meta['seam_smoothing']`` records it.
+
+**Feet** (``foot_lock``, on by default): then through the foot-contact clean-up of :mod:`scenemi.footlock` (planted toes held still by two-bone leg IK;
 keys met exactly stay exact); ``meta['foot_lock']`` records its thresholds and what it did.
 """
 from __future__ import annotations
@@ -51,6 +55,8 @@ from .footlock import FootLockConfig, foot_lock_motion
 from .features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
 from .motion import Motion
 from .scene import Scene, load_scene
+from .seams import DEFAULT as SEAM_DEFAULT
+from .seams import SeamConfig, smooth_seams_motion
 from .scene_features import NO_SCENE_MESSAGE, bps_features, occupancy_grid, scene_has_geometry
 from .skeleton import NUM_JOINTS, Skeleton, fk_numpy
 from .train import decode_batched, imputation_mask
@@ -260,6 +266,7 @@ class _State:
         self.tr = np.zeros((seq.length, 3))
         self.done = 0                      # frames [0, done) committed
         self.exact = np.zeros(seq.length, bool)
+        self.window_seams: list[int] = []  # last frame each window inherited
         self.gen = torch.Generator().manual_seed(int(seq.seed))
         self.shape = shape_feature(seq.skeleton).astype(np.float32)
         self.body = body
@@ -307,6 +314,7 @@ class _State:
         Rw, trw = Rw[real], trw[real]
         ov = fr < self.done
         if ov.any():
+            self.window_seams.append(self.done - 1)
             n = int(ov.sum())
             a = (np.arange(1, n + 1) / (n + 1))[:, None]
             f = fr[ov]
@@ -319,12 +327,15 @@ class _State:
         ex = (final_imp & w["user"])[real]
         self.exact[fr[ex]] = True
 
-    def motion(self, meta: dict, foot_lock: FootLockConfig | None) -> Motion:
+    def motion(self, meta: dict, seams: SeamConfig | None, foot_lock: FootLockConfig | None) -> Motion:
         seq = self.seq
         ex = self.exact
         self.rot[ex], self.tr[ex] = seq.local_rotmats[ex], seq.transl[ex]
         meta["exact_frames"] = np.flatnonzero(ex).tolist()
+        meta["window_seams"] = list(self.window_seams)
         out = Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta)
+        if seams is not None:
+            out = smooth_seams_motion(out, seams)
         return foot_lock_motion(out, foot_lock) if foot_lock is not None else out
 
 
@@ -340,6 +351,7 @@ def _resolve_model(model, device) -> ModelBundle:
 def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100, guidance: float = 2.5,
                    t_star: int | None = None, eta: float | None = None, overlap: int = DEFAULT_OVERLAP,
                    device=None, body=None, progress: bool = False,
+                   seam_smoothing: bool | SeamConfig = True,
                    foot_lock: bool | FootLockConfig = True) -> list[Motion]:
     """In-between several key sequences, their k-th windows denoised together in one batch."""
     bundle = _resolve_model(model, device)
@@ -353,7 +365,8 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
     if not math.isfinite(guidance) or guidance < 0:
         raise InputError(None, f"guidance must be a finite number >= 0, got {guidance}")
     pin_ends = cfg.pin_ends
-    lock = _foot_lock_config(foot_lock)
+    seams = _config(seam_smoothing, SeamConfig, SEAM_DEFAULT)
+    lock = _config(foot_lock, FootLockConfig, FOOT_LOCK_DEFAULT)
     if any(scene_has_geometry(s.scene) for s in sequences) and body is None:
         from .body import BodyModel
 
@@ -395,20 +408,22 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                 "scene": "given" if st.has_scene else "none", "model": bundle.source, "model_config": cfg.name}
         if not st.has_scene:
             meta["scene_note"] = NO_SCENE_MESSAGE
-        out.append(st.motion(meta, lock))
+        out.append(st.motion(meta, seams, lock))
     return out
 
 
-def _foot_lock_config(foot_lock) -> FootLockConfig | None:
-    if isinstance(foot_lock, FootLockConfig):
-        return foot_lock
-    return FOOT_LOCK_DEFAULT if foot_lock else None
+def _config(value, kind, default):
+    """A post-process's config from True (its default), False (off) or a config of its own."""
+    if isinstance(value, kind):
+        return value
+    return default if value else None
 
 
 def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: int | None = None,
               steps: int = 100, guidance: float = 2.5, t_star: int | None = None, eta: float | None = None,
               seed: int = 0, overlap: int = DEFAULT_OVERLAP, device=None, skeleton: Skeleton | None = None,
-              body=None, progress: bool = False, foot_lock: bool | FootLockConfig = True) -> Motion:
+              body=None, progress: bool = False, seam_smoothing: bool | SeamConfig = True,
+              foot_lock: bool | FootLockConfig = True) -> Motion:
     """Scene-aware motion in-betweening (SceneMI) of key poses, any length, in the world frame.
 
     Args:
@@ -426,7 +441,9 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         guidance: classifier-free guidance scale w on the global scene (paper: 2.5).
         t_star: T*, keys imputed while t >= T* (default: the model's, 20 for a noise-aware model).
         seed: the result is a deterministic function of the inputs and the seed.
-        foot_lock: clean up foot sliding after sampling (:mod:`scenemi.footlock`; True: its
+        seam_smoothing: smooth the poses around each key after sampling (:mod:`scenemi.seams`;
+            True: its default width, a :class:`SeamConfig`, or False).
+        foot_lock: then clean up foot sliding (:mod:`scenemi.footlock`; True: its
             default thresholds, a :class:`FootLockConfig`, or False for the raw samples).
     Returns:
         a :class:`Motion` of ``length`` frames, world frame; joints are FK of its rotations.
@@ -438,4 +455,4 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         raise InputError(None, f"key frames are at {seq.fps:g} fps; the model works at {bundle.config.fps:g} fps "
                                "(resample first)")
     return inbetween_many([seq], bundle, steps=steps, guidance=guidance, t_star=t_star, eta=eta, overlap=overlap,
-                          body=body, progress=progress, foot_lock=foot_lock)[0]
+                          body=body, progress=progress, seam_smoothing=seam_smoothing, foot_lock=foot_lock)[0]

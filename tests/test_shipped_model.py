@@ -13,6 +13,7 @@ from scenemi.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_chec
 from scenemi.retarget import import_motion
 from scenemi.footlock import detect_plants, foot_lock_motion
 from scenemi.sampler import inbetween
+from scenemi.seams import smooth_seams_motion
 from scenemi.skeleton import FOOT_JOINTS
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -55,21 +56,32 @@ def test_shipped_model_inbetweens_real_mocap(shipped, walk):
     assert err(out) < 0.8 * err(lerp), (err(out), err(lerp))
     assert M.mpje_key(out.joints, walk.joints, keys) < 0.03
     # and it steps like the real walk instead of gliding: feet planted (skating 0.05 vs 0.83 seen),
-    # jerk within 25% of the truth's (128 vs 119 m/s^3 seen; 120 before the foot-contact clean-up)
+    # jerk within 25% of the truth's (93 vs 119 m/s^3 seen; 120 before the seam smoothing and the
+    # foot-contact clean-up)
     fs_out, fs_lerp = M.foot_skating(out.joints, 30.0), M.foot_skating(lerp.joints, 30.0)
     assert fs_out < 0.25 * fs_lerp, (fs_out, fs_lerp)
     j_gt, j_out = M.jerk(walk.joints, 30.0), M.jerk(out.joints, 30.0)
     assert abs(j_out / j_gt - 1) < 0.25, (j_out, j_gt)
 
 
-def test_foot_lock_is_the_default_and_a_post_process(shipped, walk):
+def test_seam_smoothing_and_foot_lock_are_the_default_post_processes(shipped, walk):
     keys = np.arange(0, 121, 15)
     kin = noisy_keys(walk, keys, 1.0, seed=0)
     out = inbetween(kin, keys, model=shipped, steps=20, seed=0)
-    raw = inbetween(kin, keys, model=shipped, steps=20, seed=0, foot_lock=False)
-    assert "foot_lock" in out.meta and "foot_lock" not in raw.meta
-    assert np.allclose(foot_lock_motion(raw).local_rotmats, out.local_rotmats, atol=1e-12)
-    assert np.array_equal(raw.transl, out.transl)
+    raw = inbetween(kin, keys, model=shipped, steps=20, seed=0, seam_smoothing=False, foot_lock=False)
+    assert "foot_lock" in out.meta and "seam_smoothing" in out.meta
+    assert "foot_lock" not in raw.meta and "seam_smoothing" not in raw.meta
+    assert np.allclose(foot_lock_motion(smooth_seams_motion(raw)).local_rotmats, out.local_rotmats, atol=1e-12)
+    assert np.array_equal(smooth_seams_motion(raw).transl, out.transl)
+    # the network's kinks at the keys: jerk over the 4-frame spans that hold a key, against the
+    # truth's (raw 2.0x, smoothed 0.6x seen)
+    inner = keys[1:-1]
+
+    def jerk_at_keys(m):
+        d = np.linalg.norm(np.diff(m.joints, 3, axis=0), axis=-1).mean(-1)
+        return float(d[np.concatenate([inner - 2, inner - 1])].mean())
+    assert jerk_at_keys(raw) > 1.5 * jerk_at_keys(walk) and jerk_at_keys(out) < 1.2 * jerk_at_keys(walk), (
+        jerk_at_keys(raw), jerk_at_keys(out), jerk_at_keys(walk))
     # planted toes (the truth's plants) slide less after the clean-up (median 0.001 vs 0.17 m/s seen;
     # the truth's 0.03)
     toe = list(FOOT_JOINTS)
@@ -96,7 +108,12 @@ def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
     a = p.parse_args(["sample", "--keyframes", str(fixtures / "mocap" / "bandai_walk_normal_125.bvh"), "--every", "15",
                       "--out", str(tmp_path / "raw.npz"), "--steps", "10", "--no-foot-lock", "--no-progress",
                       "--device", "cpu"])
-    assert a.func(a)["foot_lock"] is False
+    res = a.func(a)
+    assert res["foot_lock"] is False and res["seam_smoothing"]["half_width"] == 8
+    a = p.parse_args(["sample", "--keyframes", str(fixtures / "mocap" / "bandai_walk_normal_125.bvh"), "--every", "15",
+                      "--out", str(tmp_path / "raw.npz"), "--steps", "10", "--no-seam-smoothing", "--no-progress",
+                      "--device", "cpu"])
+    assert a.func(a)["seam_smoothing"] is False
 
 
 def test_manifest_rebuild_matches_the_stages(shipped):
