@@ -3,7 +3,7 @@ features, SceneMI full; clean and noisy keys at several intervals; the paper's m
 
     python benchmarks/inbetween.py --corpus CORPUS_DIR [--model CKPT] [--furniture FURNITURE_DIR]
         [--split test] [--windows 24] [--steps 100] [--full-steps-windows 4] [--full-eta 1]
-        [--out results.json]
+        [--t-star T] [--out results.json]
 
 Windows of 121 frames are cut from the split's clips (non-overlapping, at most ``--windows``,
 spread over the clips). With ``--furniture`` each window gets a held-out synthetic room (seeds
@@ -37,6 +37,7 @@ from scenemi import metrics as M
 from scenemi.baselines import interpolate, noisy_keys
 from scenemi.body import BodyModel
 from scenemi.footlock import foot_lock_motion
+from scenemi.sampler import default_t_star
 from scenemi.seams import smooth_seams_motion
 from scenemi.motion import Motion
 
@@ -131,14 +132,15 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
 
 
 def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body, seeds=None,
-                eta=None) -> list[Motion]:
+                eta=None, t_star=None) -> list[Motion]:
     """Raw SceneMI samples (no foot lock) of every window, batched (window i seeded with seeds[i],
     default i: the same result as one by one)."""
     from scenemi.sampler import inbetween_many, prepare_keys
 
     seeds = range(len(kins)) if seeds is None else seeds
     seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=int(i)) for i, k, s in zip(seeds, kins, scenes)]
-    return inbetween_many(seqs, bundle, steps=steps, body=body, seam_smoothing=False, foot_lock=False, eta=eta)
+    return inbetween_many(seqs, bundle, steps=steps, body=body, seam_smoothing=False, foot_lock=False, eta=eta,
+                          t_star=t_star)
 
 
 def post_processed(motions):
@@ -166,6 +168,30 @@ def loses(metric: str, resp: float, full: float, truth: float | None) -> bool:
     if metric in ("accel", "jerk"):
         return truth is not None and abs(resp - truth) - abs(full - truth) > 0.10 * abs(truth)
     return resp - full > 0.10 * max(abs(full), 1e-9) and resp - full > 1e-4
+
+
+def plot_jerk_by_key_distance(path: Path, table: dict[str, dict[str, dict[str, float]]]) -> None:
+    """One panel per setting: mean jerk against the distance to the nearest key, for the truth,
+    the raw sample and the post-processed result (:func:`jerk_by_key_distance`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colors = {"ground_truth": "0.45", "scenemi_no_scene_raw": "tab:purple", "scenemi_no_scene": "tab:blue"}
+    fig, axes = plt.subplots(1, len(table), figsize=(4.2 * len(table), 3.4), squeeze=False)
+    for ax, (setting, by) in zip(axes[0], table.items()):
+        for method, d in by.items():
+            ax.plot([float(k) for k in d], list(d.values()), "o-", ms=3, color=colors.get(method), label=method)
+        ax.set_title(setting, fontsize=10)
+        ax.set_xlabel("frames from the nearest key")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("jerk of the 4-frame span (m/s³)")
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
 
 
 def checks(summary: dict, steps: int) -> list[dict]:
@@ -223,6 +249,7 @@ def main() -> None:
                                                                         "sampled with all 1000 steps")
     ap.add_argument("--full-eta", type=float, default=1.0, help="eta of the 1000-step sampler (1: the paper's "
                                                                      "ancestral DDPM; 0: deterministic DDIM)")
+    ap.add_argument("--t-star", type=int, help="T*: keys imputed while t >= T* (default: the model's)")
     ap.add_argument("--settings", default=",".join(SETTINGS))
     ap.add_argument("--threads", type=int)
     ap.add_argument("--figures", type=Path, help="write one PNG per setting (the first window) into this folder")
@@ -264,7 +291,7 @@ def main() -> None:
         kins = [noisy_keys(gt, keys, level, seed=i) if level > 0 else gt for i, gt in enumerate(gts)]
         runs = {"ground_truth": gts, "interpolation": [interpolate(k, keys) for k in kins]}
         t0 = time.perf_counter()
-        raw = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body)
+        raw = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body, t_star=args.t_star)
         timings[f"{name}/no_scene"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         runs["scenemi_no_scene"] = post_processed(raw)
@@ -272,7 +299,7 @@ def main() -> None:
         runs["scenemi_no_scene_raw"] = raw
         if rooms:
             t0 = time.perf_counter()
-            raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body)
+            raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body, t_star=args.t_star)
             timings[f"{name}/scene"] = time.perf_counter() - t0
             runs["scenemi"], runs["scenemi_raw"] = post_processed(raw), raw
         if nfull:
@@ -280,7 +307,7 @@ def main() -> None:
             t0 = time.perf_counter()
             full = run_scenemi(bundle, [kins[i] for i in full_idx], keys,
                                [rooms[i] if rooms else None for i in full_idx], bundle.config.diffusion_steps, body,
-                               seeds=full_idx, eta=args.full_eta)
+                               seeds=full_idx, eta=args.full_eta, t_star=args.t_star)
             timings[f"{name}/1000_steps"] = time.perf_counter() - t0
             runs["scenemi_1000_steps"] = post_processed(dict(zip(full_idx.tolist(), full)))
             runs[f"scenemi_{args.steps}_steps_same_windows"] = {i: runs[main_run][i] for i in full_idx.tolist()}
@@ -307,12 +334,14 @@ def main() -> None:
                                 for m in ("ground_truth", "scenemi_no_scene_raw", "scenemi_no_scene")}
         print(f"{name}: {len(gts)} windows, {time.perf_counter() - t_all:.0f} s so far", flush=True)
 
+    if args.figures:
+        plot_jerk_by_key_distance(args.figures / "jerk_by_key_distance.png", jerk_near_keys)
     summary = {name: {method: M.aggregate([{k: v for k, v in r.items() if k != "window"} for r in rows])
                       for method, rows in res.items()} for name, res in results.items()}
     verdicts = checks(summary, args.steps)
     report = {"machine": f"{platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}",
               "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "windows": len(windows),
-              "steps": args.steps, "full_eta": args.full_eta, "rooms": bool(rooms), "constants": M.CONSTANTS,
+              "steps": args.steps, "full_eta": args.full_eta, "t_star": default_t_star(bundle.config) if args.t_star is None else args.t_star, "rooms": bool(rooms), "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
               "summary": summary, "checks": verdicts, "jerk_by_key_distance": jerk_near_keys,
               "per_window": results}
