@@ -131,8 +131,8 @@ def main() -> None:
         b = json.loads(args.benchmark.read_text())
         card += ["", f"## Benchmark ({b['windows']} test windows, {b['steps']} respaced steps, {b['machine']})", ""]
         if any(m.endswith("_raw") for methods in b["summary"].values() for m in methods):
-            card += ["SceneMI rows are what `scenemi.inbetween` returns (after the foot-contact clean-up); "
-                     "`*_raw` rows are the same samples before it.", ""]
+            card += ["SceneMI rows are what `scenemi.inbetween` returns (after the key-seam smoothing and the "
+                     "foot-contact clean-up); `*_raw` rows are the same samples before both.", ""]
         card += ["| setting | method | foot skating | jerk | MPJE key | MPJE all | collision ratio |",
                  "|---|---|---|---|---|---|---|"]
         for setting, methods in b["summary"].items():
