@@ -5,6 +5,7 @@ format), ``features`` (201-D feature, shape b, canonicalisation), ``retarget`` a
 import/export), ``body`` (rigged body surface), ``scene`` and ``metrics``; the model:
 ``scene_features`` (occupancy grid, BPS), ``nn`` (ViT + AdaGN U-Net, configurations),
 ``diffusion`` (cosine schedule, DDIM/DDPM sampler), ``train``, ``sampler`` (``inbetween``),
+its post-processes ``seams`` (key-seam smoothing) and ``footlock`` (foot-contact clean-up),
 ``checkpoint`` and ``cli_model``.
 """
 __version__ = "0.1.0"

@@ -33,8 +33,9 @@ key-seam smoothing of :mod:`scenemi.seams` (poses near each key and near the las
 window inherited, ``meta['window_seams']``, smoothed over a few frames, so they do not stand out
 of the network's frames; exact keys stay exact); ``meta['seam_smoothing']`` records it.
 
-**Feet** (``foot_lock``, on by default): then through the foot-contact clean-up of :mod:`scenemi.footlock` (planted toes held still by two-bone leg IK;
-keys met exactly stay exact); ``meta['foot_lock']`` records its thresholds and what it did.
+**Feet** (``foot_lock``, on by default): then through the foot-contact clean-up of
+:mod:`scenemi.footlock` (planted toes held still by two-bone leg IK; keys met exactly stay
+exact); ``meta['foot_lock']`` records its thresholds and what it did.
 """
 from __future__ import annotations
 
