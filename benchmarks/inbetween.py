@@ -36,9 +36,7 @@ import torch
 from scenemi import metrics as M
 from scenemi.baselines import interpolate, noisy_keys
 from scenemi.body import BodyModel
-from scenemi.footlock import foot_lock_motion
-from scenemi.sampler import default_t_star
-from scenemi.seams import smooth_seams_motion
+from scenemi.sampler import default_t_star, post_process
 from scenemi.motion import Motion
 
 WINDOW = 121
@@ -144,17 +142,16 @@ def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int
 
 
 def post_processed(motions):
-    """What ``inbetween`` returns by default: the raw samples after the key-seam smoothing and
-    the foot-contact clean-up."""
+    """What ``inbetween`` returns by default: the raw samples after its post-processes."""
     if isinstance(motions, dict):
-        return {i: foot_lock_motion(smooth_seams_motion(m)) for i, m in motions.items()}
-    return [foot_lock_motion(smooth_seams_motion(m)) for m in motions]
+        return {i: post_process(m) for i, m in motions.items()}
+    return [post_process(m) for m in motions]
 
 
 def jerk_by_key_distance(motions: list[Motion], keys: np.ndarray) -> dict[str, float]:
     """Mean jerk (m/s^3) of the 4-frame spans t..t+3, by the distance of the span's centre
     t + 1.5 to the nearest key: where the network's frames meet a key shows up at 0.5."""
-    js = [np.linalg.norm(np.diff(m.joints, 3, axis=0), axis=-1).mean(-1) * m.fps ** 3 for m in motions]
+    js = [M.jerk_per_span(m.joints, m.fps) for m in motions]
     n = min(len(j) for j in js)
     dist = np.abs(np.arange(n)[:, None] + 1.5 - np.asarray(keys)[None]).min(1)
     mean = np.mean([j[:n] for j in js], 0)
@@ -341,7 +338,9 @@ def main() -> None:
     verdicts = checks(summary, args.steps)
     report = {"machine": f"{platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}",
               "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "windows": len(windows),
-              "steps": args.steps, "full_eta": args.full_eta, "t_star": default_t_star(bundle.config) if args.t_star is None else args.t_star, "rooms": bool(rooms), "constants": M.CONSTANTS,
+              "steps": args.steps, "full_eta": args.full_eta,
+              "t_star": default_t_star(bundle.config) if args.t_star is None else args.t_star,
+              "rooms": bool(rooms), "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
               "summary": summary, "checks": verdicts, "jerk_by_key_distance": jerk_near_keys,
               "per_window": results}

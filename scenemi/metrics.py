@@ -198,14 +198,21 @@ def accel(joints, fps, valid=None) -> float:
     return float(np.linalg.norm(a[w], axis=-1).mean() * fps ** 2)
 
 
-def jerk(joints, fps, valid=None) -> float:
-    """Mean jerk magnitude (m/s^3): mean over frames and joints of
+def jerk_per_span(joints, fps) -> np.ndarray:
+    """(T - 3,) jerk magnitude (m/s^3) of each 4-frame span t..t+3, mean over joints of
     ``|x[t+3] - 3 x[t+2] + 3 x[t+1] - x[t]| * fps^3``."""
+    j = np.asarray(joints, np.float64)
+    d = j[3:] - 3.0 * j[2:-1] + 3.0 * j[1:-2] - j[:-3]
+    return np.linalg.norm(d, axis=-1).mean(-1) * float(fps) ** 3
+
+
+def jerk(joints, fps, valid=None) -> float:
+    """Mean jerk magnitude (m/s^3): mean over (valid) spans of :func:`jerk_per_span`, i.e. over
+    frames and joints of ``|x[t+3] - 3 x[t+2] + 3 x[t+1] - x[t]| * fps^3``."""
     fps = _check_fps(fps)
     j, v = _check_joints(joints, 4, "jerk", valid)
     w = _windows(v, 4, "jerk")
-    d = j[3:] - 3.0 * j[2:-1] + 3.0 * j[1:-2] - j[:-3]
-    return float(np.linalg.norm(d[w], axis=-1).mean() * fps ** 3)
+    return float(jerk_per_span(j, fps)[w].mean())
 
 
 # ------------------------------------------------------------------------------ position error

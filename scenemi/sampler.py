@@ -334,10 +334,19 @@ class _State:
         self.rot[ex], self.tr[ex] = seq.local_rotmats[ex], seq.transl[ex]
         meta["exact_frames"] = np.flatnonzero(ex).tolist()
         meta["window_seams"] = list(self.window_seams)
-        out = Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta)
-        if seams is not None:
-            out = smooth_seams_motion(out, seams)
-        return foot_lock_motion(out, foot_lock) if foot_lock is not None else out
+        return post_process(Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta), seams, foot_lock)
+
+
+def post_process(motion: Motion, seam_smoothing: bool | SeamConfig = True,
+                 foot_lock: bool | FootLockConfig = True) -> Motion:
+    """The post-processes of :func:`inbetween`, in their order, on a raw result (whose meta holds
+    ``key_frames``, ``window_seams`` and ``exact_frames``): key-seam smoothing, then the
+    foot-contact clean-up; each True (its default), False or None (off), or a config of its own."""
+    seams = _config(seam_smoothing, SeamConfig, SEAM_DEFAULT)
+    lock = _config(foot_lock, FootLockConfig, FOOT_LOCK_DEFAULT)
+    if seams is not None:
+        motion = smooth_seams_motion(motion, seams)
+    return foot_lock_motion(motion, lock) if lock is not None else motion
 
 
 def _resolve_model(model, device) -> ModelBundle:

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from . import rotations as rot
+from .footlock import _smoothstep  # 3x^2 - 2x^3 on [0, 1]
 
 
 @dataclass(frozen=True)
@@ -66,8 +67,7 @@ def gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
 def _bumps(length: int, centres: np.ndarray, half_widths: np.ndarray) -> np.ndarray:
     """(T, K): smoothstep bumps, 1 at each centre and 0 from its half width on."""
     d = np.abs(np.arange(length)[:, None] - centres[None]) / np.maximum(half_widths, 1e-9)[None]
-    u = np.clip(1.0 - d, 0.0, 1.0)
-    return u * u * (3.0 - 2.0 * u)
+    return _smoothstep(1.0 - d)
 
 
 def seam_weights(length: int, seam_frames, half_width: int = DEFAULT.half_width) -> np.ndarray:
