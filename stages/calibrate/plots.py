@@ -1,0 +1,73 @@
+"""The floor plot (``camera/floor_fit.png``)."""
+from __future__ import annotations
+
+import numpy as np
+
+from scenemi.io.atomic import atomic_path
+
+from .. import geometry as geo
+
+
+def plot_floor(path, contacts: dict, floor: dict, cam2world0: np.ndarray, trajectory=None,
+               title_extra: str = "") -> None:
+    """Top view of the contacts in floor coordinates (inliers / outliers), a side view
+    (camera, floor, contacts) and the residual histogram."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    M = np.asarray(cam2world0)
+    X = np.asarray(contacts["points"]).reshape(-1, 3)
+    Xw = X @ M[:3, :3].T + M[:3, 3]
+    inl = np.asarray(floor["inliers"], bool)
+    res = np.asarray(floor["residuals"], dtype=np.float64)
+    h = float(M[2, 3])
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.8))
+    a = ax[0]
+    a.scatter(Xw[inl, 0], Xw[inl, 1], s=10, c="tab:green", label=f"inliers ({inl.sum()})")
+    a.scatter(Xw[~inl, 0], Xw[~inl, 1], s=14, c="tab:red", marker="x", label=f"outliers ({(~inl).sum()})")
+    tr = None if trajectory is None else np.asarray(trajectory)[:, :3, 3]
+    fwd = M[:3, :3] @ np.array([0.0, 0.0, 1.0])  # the optical axis in the world
+    if tr is not None:
+        a.plot(tr[:, 0], tr[:, 1], "-", c="tab:blue", lw=1, label="camera path")
+    a.plot([0], [0], "^", c="tab:blue", ms=10, label="camera (foot)")
+    L = max(0.5, 0.15 * float(np.ptp(Xw[:, 1]) if len(Xw) else 1.0))
+    a.arrow(0, 0, L * fwd[0], L * fwd[1], head_width=0.05 * L, color="tab:blue")
+    a.set_xlabel("world x (m)")
+    a.set_ylabel("world y (m, camera forward)")
+    a.set_title("foot contacts on the floor (top view)")
+    a.axis("equal")
+    a.grid(alpha=0.3)
+    a.legend(fontsize=8, loc="best")
+    b = ax[1]
+    b.axhline(0, c="k", lw=1.5, label="floor z = 0")
+    b.scatter(Xw[inl, 1], Xw[inl, 2], s=10, c="tab:green")
+    b.scatter(Xw[~inl, 1], Xw[~inl, 2], s=14, c="tab:red", marker="x")
+    b.plot([0], [h], "s", c="tab:blue", ms=9, label=f"camera ({h:.2f} m)")
+    b.arrow(0, h, 0.6 * fwd[1], 0.6 * fwd[2], head_width=0.05, color="tab:blue")
+    if tr is not None:
+        b.plot(tr[:, 1], tr[:, 2], "-", c="tab:blue", lw=1)
+    b.set_xlabel("world y (m, forward)")
+    b.set_ylabel("height z (m)")
+    b.set_title("side view")
+    b.axis("equal")
+    b.grid(alpha=0.3)
+    b.legend(fontsize=8, loc="best")
+    c = ax[2]
+    r = res[np.isfinite(res)] * 100
+    if len(r):
+        lim = max(3 * 100 * geo.FLOOR_INLIER_M, float(np.percentile(np.abs(r), 98)))
+        c.hist(np.clip(r, -lim, lim), bins=40, range=(-lim, lim), color="tab:gray")
+    for s in (-1, 1):
+        c.axvline(s * 100 * geo.FLOOR_INLIER_M, c="tab:red", ls="--", lw=1)
+    c.set_xlabel("signed distance to the plane (cm)")
+    c.set_ylabel("contacts")
+    c.set_title(f"residuals (inlier band +-{100 * geo.FLOOR_INLIER_M:.0f} cm)")
+    fig.suptitle(f"floor fit: camera height {h:.3f} m, rms {100 * floor['rms']:.1f} cm, "
+                 f"{floor['n_inliers']}/{floor['n_points']} inliers, normal from {floor['normal_from']}"
+                 + (f" ({floor['degenerate']})" if floor.get("degenerate") else "")
+                 + (f"; {title_extra}" if title_extra else ""))
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
+    plt.close(fig)
