@@ -514,12 +514,14 @@ def test_run_rejects_landmarks_without_a_person(tmp_path):
 # Moving camera: structure from motion
 # ----------------------------------------------------------------------------------------
 
-def test_moving_camera_without_pycolmap_is_a_clear_input_error(tmp_path, monkeypatch):
+def test_moving_camera_without_pycolmap_degrades_to_rotation_and_says_why(tmp_path, monkeypatch):
     import sys
     monkeypatch.setitem(sys.modules, "pycolmap", None)  # import pycolmap -> ImportError
     vj, intr, lm = _stage_inputs(tmp_path, n_frames=4)
-    with pytest.raises(InputError, match="static camera|pycolmap"):
-        calibrate.run(vj, None, lm, intr, tmp_path / "c.json", tmp_path / "c.png", {"static_camera": False})
+    rec = calibrate.run(vj, None, lm, intr, tmp_path / "c.json", tmp_path / "c.png", {"static_camera": False})
+    assert rec["method"]["motion"] == "rotation" and rec["static"] is False
+    assert "pycolmap" in rec["camera_motion"]["reason"]
+    assert np.asarray(rec["cam2world"]).shape == (4, 4, 4)
 
 
 def test_moving_camera_poses_from_sfm_at_the_person_scale(tmp_path):

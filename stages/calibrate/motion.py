@@ -137,3 +137,189 @@ def decide_static(frames, masks=None, log: logging.Logger | None = None) -> tupl
                  stats["per_frame_px"], "lost" if not math.isfinite(clip) else f"{clip:.2f}",
                  "static" if static else "moving")
     return bool(static), stats
+
+
+# ----------------------------------------------------------------------------------------
+# The camera's rotation from background tracks (pan, tilt, handheld shake)
+# ----------------------------------------------------------------------------------------
+
+#: Analysis size (longest side, px) of the rotation tracker; K is scaled with the frames.
+ROT_ANALYSIS_SIDE = 640
+#: Corners detected on a keyframe (person masked out), their minimum distance (px).
+ROT_MAX_CORNERS = 600
+ROT_MIN_DISTANCE_PX = 10
+#: A track is kept while its forward-backward LK error stays below this (px).
+ROT_FB_MAX_PX = 1.0
+#: RANSAC over 2-point rotations: hypotheses, inlier angle (px at the analysis focal length).
+ROT_RANSAC_ITERS = 300
+ROT_INLIER_PX = 1.5
+#: A new keyframe is taken when fewer than this many tracks or this fraction of the keyframe's
+#: corners survive, or the inlier fraction drops below ``ROT_MIN_INLIER_FRAC``; drift only
+#: accumulates at keyframe changes, not frame by frame.
+ROT_MIN_TRACKS = 40
+ROT_MIN_TRACK_FRAC = 0.5
+ROT_MIN_INLIER_FRAC = 0.6
+#: Below this many inliers a frame's rotation is not measured (it is interpolated).
+ROT_MIN_INLIERS = 15
+
+
+def _kabsch_batch(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Rotations R (n, 3, 3) minimising sum |B - R A|^2 over the points of each batch item
+    (A, B: (n, k, 3) unit bearings)."""
+    H = np.einsum("nki,nkj->nij", B, A)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.ones((len(H), 3))
+    D[:, 2] = d
+    return (U * D[:, None, :]) @ Vt
+
+
+def rotation_from_bearings(a: np.ndarray, b: np.ndarray, inlier_rad: float, seed: int = 0,
+                           iters: int = ROT_RANSAC_ITERS) -> tuple[np.ndarray | None, np.ndarray]:
+    """The rotation R with ``b ~ R a`` (unit bearings (N, 3)), RANSAC on 2-point samples then
+    least squares on the inliers. Returns (R or None, inlier mask)."""
+    N = len(a)
+    if N < 2:
+        return None, np.zeros(N, bool)
+    rng = np.random.default_rng(seed)
+    i = rng.integers(0, N, size=(iters, 2))
+    i = i[i[:, 0] != i[:, 1]]
+    if len(i) == 0:
+        return None, np.zeros(N, bool)
+    Rs = _kabsch_batch(a[i], b[i])                                     # (m, 3, 3)
+    pred = np.einsum("mij,nj->mni", Rs, a)                            # (m, N, 3)
+    cos = np.einsum("mni,ni->mn", pred, b)
+    score = (cos > math.cos(inlier_rad)).sum(1)
+    best = int(np.argmax(score))
+    inl = cos[best] > math.cos(inlier_rad)
+    R = Rs[best]
+    for _ in range(3):
+        if inl.sum() < 3:
+            break
+        R = _kabsch_batch(a[inl][None], b[inl][None])[0]
+        inl = (a @ R.T * b).sum(1) > math.cos(inlier_rad)
+    return R, inl
+
+
+def _bearings(p: np.ndarray, Kinv: np.ndarray) -> np.ndarray:
+    x = np.concatenate([p.reshape(-1, 2), np.ones((len(p.reshape(-1, 2)), 1))], 1) @ Kinv.T
+    return x / np.linalg.norm(x, axis=1, keepdims=True)
+
+
+def track_rotations(frames, masks, K: np.ndarray, log: logging.Logger | None = None) -> tuple[np.ndarray, dict]:
+    """The camera's rotation in every frame relative to the first, from background corners.
+
+    ``frames``: paths or images in time order; ``masks``: None or one person mask per frame
+    (255 = person; dilated and kept out). A pure rotation maps bearings ``b_t = R_t,key b_key``
+    (``K^-1 u``, normalised), so each frame's rotation from its keyframe is a 2-point RANSAC
+    over the tracked corners (LK, forward-backward checked) followed by least squares. The
+    chain is only broken at keyframe changes (too few tracks left), so drift grows with the
+    number of keyframes, not of frames. A frame with too few inliers is interpolated (slerp).
+
+    Returns ``(R (T, 3, 3), stats)``: ``R[t]`` maps camera-t coordinates to camera-0
+    coordinates (``X_0 = R[t] X_t``); stats: per-frame inliers and residual (px), keyframes,
+    the median residual, the frames measured.
+    """
+    from scipy.spatial.transform import Rotation, Slerp
+
+    frames = list(frames)
+    T = len(frames)
+    first = _load_gray(frames[0])
+    size = first.shape[::-1]
+    scale = min(1.0, ROT_ANALYSIS_SIDE / max(size))
+    Ks = K.astype(np.float64).copy()
+    if scale != 1.0:
+        Ks[:2] *= scale
+        Ks[0, 2] = (K[0, 2] + 0.5) * scale - 0.5
+        Ks[1, 2] = (K[1, 2] + 0.5) * scale - 0.5
+    Kinv = np.linalg.inv(Ks)
+    f = float(Ks[0, 0])
+    inlier_rad = ROT_INLIER_PX / f
+    k = 2 * max(1, int(round(STATIC_MASK_DILATE_PX * scale))) + 1
+
+    def load(i):
+        img = _prep(frames[i], scale, size)
+        bg = None
+        if masks is not None and masks[i] is not None:
+            m = _prep(masks[i], scale, size)
+            m = cv2.dilate((m > 127).astype(np.uint8), np.ones((k, k), np.uint8))
+            bg = np.where(m > 0, 0, 255).astype(np.uint8)
+        return img, bg
+
+    lk = dict(winSize=(21, 21), maxLevel=4, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+    R_abs = np.full((T, 3, 3), np.nan)
+    R_abs[0] = np.eye(3)
+    measured = np.zeros(T, bool)
+    measured[0] = True
+    n_inl = np.zeros(T, int)
+    resid = np.full(T, np.nan)
+    keyframes = [0]
+
+    def detect(img, bg):
+        p = cv2.goodFeaturesToTrack(img, ROT_MAX_CORNERS, 0.01, ROT_MIN_DISTANCE_PX, mask=bg, blockSize=7)
+        return np.zeros((0, 1, 2), np.float32) if p is None else p.astype(np.float32)
+
+    prev, prev_bg = load(0)
+    key_R = np.eye(3)
+    key_pts = detect(prev, prev_bg)          # corners on the keyframe
+    cur_pts = key_pts.copy()                 # the same corners tracked to the previous frame
+    n_key = len(key_pts)
+    last_R = np.eye(3)                       # rotation of the last measured frame
+    for t in range(1, T):
+        img, bg = load(t)
+        R_t, inl = None, np.zeros(0, bool)
+        if len(cur_pts) >= 2:
+            p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, img, cur_pts, None, **lk)
+            p0, st0, _ = cv2.calcOpticalFlowPyrLK(img, prev, p1, None, **lk)
+            fb = np.linalg.norm((p0 - cur_pts).reshape(-1, 2), axis=1)
+            good = (st1.ravel() == 1) & (st0.ravel() == 1) & (fb < ROT_FB_MAX_PX)
+            if bg is not None:  # a corner that walked onto the person is dropped
+                xy = np.round(p1.reshape(-1, 2)).astype(int)
+                inside = (xy[:, 0] >= 0) & (xy[:, 1] >= 0) & (xy[:, 0] < bg.shape[1]) & (xy[:, 1] < bg.shape[0])
+                good &= inside
+                good[inside] &= bg[xy[inside, 1], xy[inside, 0]] > 0
+            key_pts, cur_pts = key_pts[good], p1[good]
+            if len(cur_pts) >= ROT_MIN_INLIERS:
+                Rk, inl = rotation_from_bearings(_bearings(key_pts, Kinv), _bearings(cur_pts, Kinv),
+                                                 inlier_rad, seed=t)
+                if Rk is not None and inl.sum() >= ROT_MIN_INLIERS:
+                    R_t = key_R @ Rk.T
+                    pred = _bearings(key_pts[inl], Kinv) @ Rk.T
+                    uv = pred[:, :2] / pred[:, 2:3] * f
+                    obs = _bearings(cur_pts[inl], Kinv)
+                    uv_o = obs[:, :2] / obs[:, 2:3] * f
+                    resid[t] = float(np.median(np.linalg.norm(uv - uv_o, axis=1)))
+        if R_t is not None:
+            R_abs[t] = R_t
+            measured[t] = True
+            n_inl[t] = int(inl.sum())
+            last_R = R_t
+        # a new keyframe when the tracks thin out or stop agreeing with one rotation
+        frac_inl = inl.mean() if len(inl) else 0.0
+        if (len(cur_pts) < max(ROT_MIN_TRACKS, ROT_MIN_TRACK_FRAC * n_key) or frac_inl < ROT_MIN_INLIER_FRAC):
+            key_R = last_R if R_t is None else R_t
+            key_pts = detect(img, bg)
+            cur_pts = key_pts.copy()
+            n_key = len(key_pts)
+            keyframes.append(t)
+        prev = img
+    ts = np.flatnonzero(measured)
+    if len(ts) < T:
+        rots = Rotation.from_matrix(R_abs[ts])
+        if len(ts) == 1:
+            R_abs[:] = R_abs[ts[0]]
+        else:
+            R_abs = Slerp(ts.astype(float), rots)(np.clip(np.arange(T, dtype=float), ts[0], ts[-1])).as_matrix()
+    ang = np.degrees(np.linalg.norm(Rotation.from_matrix(R_abs).as_rotvec(), axis=1))
+    stats = {"n_frames": T, "n_measured": int(measured.sum()), "keyframes": keyframes,
+             "median_residual_px": float(np.nanmedian(resid)) if np.isfinite(resid).any() else None,
+             "median_inliers": float(np.median(n_inl[1:])) if T > 1 else None,
+             "max_angle_deg": float(ang.max()), "analysis_scale": scale,
+             "constants": {"ROT_INLIER_PX": ROT_INLIER_PX, "ROT_MIN_INLIERS": ROT_MIN_INLIERS,
+                           "ROT_MIN_TRACKS": ROT_MIN_TRACKS, "ROT_ANALYSIS_SIDE": ROT_ANALYSIS_SIDE}}
+    if log:
+        log.info("rotation tracking: %d of %d frames measured, %d keyframes, median residual %s px, "
+                 "largest rotation from frame 0 %.1f deg", stats["n_measured"], T, len(keyframes),
+                 "n/a" if stats["median_residual_px"] is None else f"{stats['median_residual_px']:.2f}",
+                 stats["max_angle_deg"])
+    return R_abs, stats

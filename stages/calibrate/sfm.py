@@ -23,7 +23,27 @@ SFM_SEQUENTIAL_OVERLAP = 10
 #: The initial pair's minimum triangulation angle (degrees; COLMAP's default 16 suits photo
 #: collections, video frames have small baselines).
 SFM_INIT_MIN_TRI_ANGLE_DEG = 4.0
-#: Metric scale: SfM points within these radii (fractions of the image width, tried in turn)
+#: Features on frames no larger than this (longest side, px): a 1080p clip is matched at 1024.
+SFM_MAX_IMAGE_SIZE = 1024
+#: The incremental mapper runs on one thread with a fixed seed: COLMAP's multi-threaded bundle
+#: adjustment is not repeatable, and two runs of one clip must give one camera.json.
+SFM_MAPPER_THREADS = 1
+SFM_SEED = 0
+#: SfM is used only when it registers at least this fraction of the frames given to it.
+SFM_MIN_REGISTERED_FRAC = 0.6
+#: The floor in the SfM cloud: planes whose normal is within this angle (deg) of the body's
+#: vertical, inliers within ``SFM_FLOOR_INLIER_FRAC`` of the median point distance, at least
+#: ``SFM_FLOOR_MIN_POINTS`` of them, below every camera.
+SFM_FLOOR_MAX_DEG = 20.0
+SFM_FLOOR_INLIER_FRAC = 0.01
+SFM_FLOOR_MIN_POINTS = 30
+SFM_FLOOR_RANSAC_ITERS = 1000
+#: Per-frame scale estimates (metric camera height / SfM camera height) whose 90th and 10th
+#: percentiles differ more than this factor mean a failed reconstruction.
+SFM_SCALE_MAX_SPREAD = 1.6
+#: Foot frames within this (m) of the lowest foot height stand on the floor (scale refinement).
+SFM_STANCE_BAND_M = 0.05
+#: Metric scale (secondary): SfM points within these radii (fractions of the image width, tried in turn)
 #: of a foot contact's image position give the depth ratio (PnP depth / SfM depth).
 SFM_SCALE_RADII = (0.03, 0.06, 0.12)
 
@@ -93,6 +113,7 @@ def sfm_poses(frame_paths: list[Path], mask_paths, K: np.ndarray, width: int, he
         ext = pycolmap.FeatureExtractionOptions()
         ext.num_threads = 2
         ext.use_gpu = False
+        ext.max_image_size = SFM_MAX_IMAGE_SIZE
         ext.sift.max_num_features = max_features or SFM_MAX_FEATURES
         log.info("SfM: extracting features on %d frames (stride %d)", len(use), stride)
         pycolmap.extract_features(db, img_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
@@ -108,8 +129,9 @@ def sfm_poses(frame_paths: list[Path], mask_paths, K: np.ndarray, width: int, he
         pycolmap.match_sequential(db, matching_options=match, pairing_options=pairing,
                                   device=pycolmap.Device.cpu)
         opts = pycolmap.IncrementalPipelineOptions()
-        opts.num_threads = 2
-        opts.random_seed = 0
+        opts.num_threads = SFM_MAPPER_THREADS
+        opts.random_seed = SFM_SEED
+        pycolmap.set_random_seed(SFM_SEED)
         opts.ba_refine_focal_length = False
         opts.ba_refine_principal_point = False
         opts.ba_refine_extra_params = False
@@ -212,3 +234,92 @@ def sfm_metric_scale(sfm: dict, contacts: dict, K: np.ndarray, width: int) -> tu
     s = float(np.median(ratios))
     return s, {"scale_m_per_unit": s, "n_ratios": len(ratios), "radius_frac": used_radius,
                "ratio_iqr": [float(np.percentile(ratios, 25)), float(np.percentile(ratios, 75))]}
+
+
+class SfmRejected(Exception):
+    """The reconstruction exists but cannot be trusted (the message says why)."""
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def sfm_floor_plane(sfm: dict, up_world: np.ndarray, seed: int = 0) -> dict:
+    """The floor in the SfM cloud: the best-supported plane whose normal is within
+    ``SFM_FLOOR_MAX_DEG`` of ``up_world`` (the body's vertical in SfM coordinates) and which
+    every camera is above. Returns ``{"normal" (up), "d", "n_inliers", "inlier_dist"}``
+    (``normal . X + d = 0``, SfM units); raises SfmRejected when there is none."""
+    X = np.asarray(sfm["points"], dtype=np.float64).reshape(-1, 3)
+    if len(X) < SFM_FLOOR_MIN_POINTS:
+        raise SfmRejected(f"{len(X)} reconstructed points: too few to find the floor in them")
+    up = _unit(up_world)
+    C = np.asarray(sfm["C"], dtype=np.float64)
+    tau = SFM_FLOOR_INLIER_FRAC * float(np.median(np.linalg.norm(X - C.mean(0), axis=1)))
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(X), size=(SFM_FLOOR_RANSAC_ITERS, 3))
+    n = np.cross(X[idx[:, 1]] - X[idx[:, 0]], X[idx[:, 2]] - X[idx[:, 0]])
+    nn = np.linalg.norm(n, axis=1)
+    ok = nn > 1e-12
+    n, idx = n[ok] / nn[ok, None], idx[ok]
+    n *= np.sign(n @ up)[:, None]
+    ok = n @ up > math.cos(math.radians(SFM_FLOOR_MAX_DEG))
+    n, idx = n[ok], idx[ok]
+    d = -(n * X[idx[:, 0]]).sum(1)
+    below = ((C @ n.T) + d > 0).all(0)                  # every camera above the plane
+    n, d = n[below], d[below]
+    if len(n) == 0:
+        raise SfmRejected("no plane of the reconstruction is level with the body's vertical and below "
+                          "the cameras: the floor is not in the point cloud")
+    score = (np.abs(X @ n.T + d) < tau).sum(0)
+    best = int(np.argmax(score))
+    if score[best] < SFM_FLOOR_MIN_POINTS:
+        raise SfmRejected(f"the best floor plane of the reconstruction has {int(score[best])} points "
+                          f"(need {SFM_FLOOR_MIN_POINTS})")
+    nb, db = n[best], float(d[best])
+    for _ in range(3):  # least squares on the inliers
+        inl = np.abs(X @ nb + db) < tau
+        c = X[inl].mean(0)
+        nb = np.linalg.svd(X[inl] - c, full_matrices=False)[2][-1]
+        nb = nb * np.sign(nb @ up)
+        db = float(-nb @ c)
+    return {"normal": nb, "d": db, "n_inliers": int(inl.sum()), "inlier_dist": tau,
+            "angle_to_body_deg": float(np.degrees(np.arccos(np.clip(nb @ up, -1, 1))))}
+
+
+def sfm_floor_scale(sfm: dict, foot_pts: np.ndarray, heights: np.ndarray, valid: np.ndarray,
+                    plane: dict) -> tuple[float, dict]:
+    """Metres per SfM unit from the person over all valid frames.
+
+    In every valid frame the lowest sole point (foot point minus its height above the sole,
+    along the floor normal in that camera) gives the camera's metric height above the floor,
+    ``-n_t . sole``; the SfM floor plane gives the same camera's height in SfM units. Their
+    ratio is one estimate a frame; the frames whose foot stands on the floor at the median
+    scale (within ``SFM_STANCE_BAND_M`` of the lowest) give the scale, their median. A spread
+    of the estimates beyond ``SFM_SCALE_MAX_SPREAD`` (p90 / p10) rejects the reconstruction.
+    """
+    R, C = sfm["R"], sfm["C"]
+    n, d = plane["normal"], plane["d"]
+    h_sfm = C @ n + d                                            # (T,) SfM units
+    n_cam = R @ n                                                # (T, 3) floor normal per camera
+    sole = foot_pts - heights[None, :, None] * n_cam[:, None, :]
+    below = -(sole * n_cam[:, None, :]).sum(-1)                  # (T, K) metres below the camera
+    below = np.where(np.isfinite(below), below, -np.inf)
+    m = below.max(1)                                             # the lowest point of each frame
+    ok = np.asarray(valid, bool) & np.isfinite(m) & (m > 0) & (h_sfm > 0)
+    if ok.sum() < 3:
+        raise SfmRejected(f"only {int(ok.sum())} frames with feet below the camera to fix the metric scale")
+    r = m[ok] / h_sfm[ok]
+    s0 = float(np.median(r))
+    lift = s0 * h_sfm[ok] - m[ok]                               # foot height above the floor (m)
+    stance = lift < np.percentile(lift, 10) + SFM_STANCE_BAND_M
+    s = float(np.median(r[stance]))
+    p10, p90 = np.percentile(r, [10, 90])
+    spread = float(p90 / p10) if p10 > 0 else float("inf")
+    info = {"scale_m_per_unit": s, "method": "floor_plane", "n_frames": int(ok.sum()),
+            "n_stance": int(stance.sum()), "ratio_p10_p90": [float(p10), float(p90)], "spread": spread,
+            "floor_points": plane["n_inliers"], "floor_angle_to_body_deg": plane["angle_to_body_deg"]}
+    if not np.isfinite(spread) or spread > SFM_SCALE_MAX_SPREAD:
+        raise SfmRejected(f"the per-frame metric scales spread by a factor {spread:.2f} (p90/p10, more "
+                          f"than {SFM_SCALE_MAX_SPREAD}): the reconstruction is not consistent with the person")
+    return s, info

@@ -1,4 +1,22 @@
-"""The ``calibrate`` job: camera motion, floor and world -> ``camera/camera.json``."""
+"""The ``calibrate`` job: the camera-motion model, the floor and an upright world -> ``camera/camera.json``.
+
+The camera-motion model degrades instead of failing (``camera.json`` ``method.motion`` and
+``camera_motion.reason`` say which and why; the log says what failed and what took its place):
+
+1. ``static``: the background does not move (:func:`.motion.decide_static`) or the config says so;
+2. ``sfm``: a moving camera whose structure from motion registers most frames, finds the floor
+   in its cloud and gets a metric scale from the person that agrees over the frames, with a
+   camera path free of jumps and a person's world speed that agrees with their legs' own;
+3. ``rotation``: otherwise the camera's rotation from background tracks (pan, tilt, handheld
+   shake), no translation;
+4. ``static`` again when not even the rotation can be tracked (too little texture), with a warning.
+
+Then the world: contacts (still feet, else the foot-height minima of each step, else the lowest
+foot of every frame), the floor through them, upright (:func:`.world.upright_floor`: up is the
+head's side; a normal more than 15 deg from the body's vertical or the vertical vanishing
+direction is replaced by it), z up, floor z = 0, origin under the first camera; camera height,
+head height and head-above-toes checked and logged.
+"""
 from __future__ import annotations
 
 import logging
@@ -13,15 +31,131 @@ from pipeline.logging import get_logger
 from scenemi import __version__
 from scenemi.errors import InputError
 from scenemi.io.atomic import write_json
+from scenemi.skeleton import JOINT_INDEX
 
 from .. import geometry as geo
 from .intrinsics import PRODUCER, read_intrinsics
 from .inputs import _frame_paths, _load_gray, _mask_paths
-from .motion import decide_static
+from .motion import decide_static, track_rotations
 from .plots import plot_floor
-from .sfm import _cam0_from_cam, sfm_metric_scale, sfm_poses
-from .world import (CONTACT_HEIGHTS, MIN_CONTACTS, UP_HINT_VP_MAX_DEG, VP_CHECK_WARN_DEG, _lowest_points, body_up_hint,
-                    foot_points, read_landmarks)
+from .sfm import (SFM_MIN_REGISTERED_FRAC, SfmRejected, _cam0_from_cam, sfm_floor_plane, sfm_floor_scale,
+                  sfm_poses)
+from .world import (CONTACT_HEIGHTS, VP_CHECK_WARN_DEG, body_speed, body_up_hint, choose_contacts, foot_points,
+                    read_landmarks, upright_floor, world_checks)
+
+#: The rotation model stands when the tracker measured at least this fraction of the frames.
+ROT_MIN_MEASURED_FRAC = 0.5
+#: SfM path check: a frame-to-frame camera step faster than
+#: ``JUMP_FACTOR * max(body speed p95, 1 m/s) + 1 m/s`` is a jump (a failed reconstruction).
+JUMP_FACTOR = 3.0
+#: SfM agreement check: when the person or their legs move faster than this (m/s), the
+#: person's world speed over their legs' own speed must lie in ``SPEED_RATIO_RANGE``.
+SPEED_CHECK_MIN_MPS = 0.7
+SPEED_RATIO_RANGE = (0.5, 2.0)
+#: Smoothing (s) of the person's world root path before its speed is taken.
+PATH_SMOOTH_S = 0.5
+
+
+def _apply(M: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Per-frame transforms M (T, 4, 4) applied to points X (T, K, 3)."""
+    return np.einsum("tij,tkj->tki", M[:, :3, :3], X) + M[:, None, :3, 3]
+
+
+def _rotation_only(R: np.ndarray) -> np.ndarray:
+    M = np.repeat(np.eye(4)[None], len(R), 0)
+    M[:, :3, :3] = R
+    return M
+
+
+def _smooth_speed(x: np.ndarray, valid: np.ndarray, fps: float) -> float | None:
+    """Median speed (m/s) of a path (T, 3) after a moving average over ``PATH_SMOOTH_S``."""
+    w = max(1, int(round(PATH_SMOOTH_S * fps)))
+    ok = np.asarray(valid, bool) & np.isfinite(x).all(1)
+    if ok.sum() < w + 2:
+        return None
+    idx = np.flatnonzero(ok)
+    k = np.ones(w) / w
+    sm = np.stack([np.convolve(x[idx, j], k, mode="valid") for j in range(3)], 1)
+    ti = np.convolve(idx.astype(float), k, mode="valid")
+    dt = np.diff(ti) / fps
+    v = np.linalg.norm(np.diff(sm, axis=0), axis=1) / np.maximum(dt, 1e-9)
+    return float(np.median(v)) if len(v) else None
+
+
+def check_sfm_path(M: np.ndarray, joints: np.ndarray, valid: np.ndarray, fps: float) -> dict:
+    """The SfM camera path against the person (raises SfmRejected): no jump far beyond the
+    person's own speed, and the person's world speed agreeing with their legs' speed."""
+    up = body_up_hint(_apply(M, joints), valid)
+    legs = body_speed(_apply(_rotation_only(M[:, :3, :3]), joints), valid, up, fps)
+    world = _smooth_speed(_apply(M, joints)[:, JOINT_INDEX["pelvis"]], valid, fps)
+    steps = np.linalg.norm(np.diff(M[:, :3, 3], axis=0), axis=1) * fps
+    p95 = legs["p95_mps"] or 0.0
+    limit = JUMP_FACTOR * max(p95, 1.0) + 1.0
+    info = {"legs_speed_median_mps": legs["median_mps"], "legs_speed_p95_mps": legs["p95_mps"],
+            "person_world_speed_mps": world, "camera_step_max_mps": float(steps.max()) if len(steps) else 0.0,
+            "camera_step_limit_mps": limit}
+    if len(steps) and steps.max() > limit:
+        t = int(np.argmax(steps))
+        raise SfmRejected(f"the camera path jumps {steps[t] / fps:.2f} m between frames {t} and {t + 1} "
+                          f"({steps[t]:.1f} m/s, limit {limit:.1f} m/s from the person's own speed)")
+    lm_ = legs["median_mps"]
+    if world is not None and lm_ is not None and max(world, lm_) > SPEED_CHECK_MIN_MPS:
+        ratio = world / max(lm_, 1e-6)
+        info["speed_ratio"] = ratio
+        if not SPEED_RATIO_RANGE[0] <= ratio <= SPEED_RATIO_RANGE[1]:
+            raise SfmRejected(f"the person moves at {world:.2f} m/s in the reconstructed world but "
+                              f"their legs say {lm_:.2f} m/s (ratio {ratio:.2f}, allowed "
+                              f"{SPEED_RATIO_RANGE[0]}-{SPEED_RATIO_RANGE[1]})")
+    return info
+
+
+def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
+                  log: logging.Logger) -> tuple[np.ndarray, dict]:
+    """The moving camera's model: ``sfm`` when it stands, else ``rotation``, else ``static``.
+
+    Returns ``(cam0_from_cam (T, 4, 4), info)``: metric poses of every camera in the first
+    camera's frame, and ``{"model", "reason", "rotation", "sfm", "checks"}``.
+    """
+    T = lm["T"]
+    J = lm["joints_cam"]
+    info: dict = {"model": None, "reason": None, "rotation": None, "sfm": None, "checks": None}
+    R_rot, rstats = track_rotations(frame_paths, mask_paths, K, log)
+    info["rotation"] = rstats
+    rot_ok = rstats["n_measured"] >= ROT_MIN_MEASURED_FRAC * T
+    try:
+        sfm = sfm_poses(frame_paths, mask_paths, K, W, H, log)
+        n_reg = int(sfm["registered"].sum())
+        info["sfm"] = {"n_images": sfm["n_images"], "n_registered": n_reg, "n_points": int(len(sfm["points"])),
+                       "stride": sfm["stride"]}
+        if n_reg < SFM_MIN_REGISTERED_FRAC * sfm["n_images"]:
+            raise SfmRejected(f"it registered {n_reg} of {sfm['n_images']} frames (need "
+                              f"{SFM_MIN_REGISTERED_FRAC:.0%})")
+        up_w = body_up_hint(np.einsum("tji,tkj->tki", sfm["R"], J), valid)   # R^T: camera -> SfM world
+        if up_w is None:
+            raise SfmRejected("no upright body to tell the SfM floor by")
+        plane = sfm_floor_plane(sfm, up_w)
+        scale, sinfo = sfm_floor_scale(sfm, P, heights, valid, plane)
+        info["sfm"].update(sinfo)
+        M = _cam0_from_cam(sfm, scale)
+        info["checks"] = check_sfm_path(M, J, valid, fps)
+        info.update(model="sfm", reason=f"structure from motion registered {n_reg} of {sfm['n_images']} "
+                                        f"frames; metric scale {scale:.4g} m/unit from the person's floor")
+        log.info("camera model: sfm (%s)", info["reason"])
+        return M, info
+    except (InputError, SfmRejected) as e:
+        why = e.problem if isinstance(e, InputError) else str(e)
+        info["sfm"] = {**(info["sfm"] or {}), "rejected": why}
+    if rot_ok:
+        info.update(model="rotation", reason=f"structure from motion not used: {why}")
+        log.warning("structure from motion not used (%s): the camera is modelled as rotating only "
+                    "(pan, tilt, shake; no translation)", why)
+        return _rotation_only(R_rot), info
+    info.update(model="static", reason=f"the camera moves, but structure from motion failed ({why}) and "
+                                       f"its rotation was tracked on only {rstats['n_measured']} of {T} frames")
+    log.warning("%s: taking the camera as static. If the camera does move, pass intrinsics (config "
+                "'intrinsics' or a calibration file) for better tracking; if it is in fact static, set "
+                "static_camera: true", info["reason"])
+    return np.repeat(np.eye(4)[None], T, 0), info
 
 
 def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_png,
@@ -69,7 +203,6 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
     log.info("camera: %s (%s)", "static" if static else "moving", mstats["decided_by"])
 
     P, groups, heights = foot_points(lm)
-    body_up = body_up_hint(lm["joints_cam"], valid)
 
     # --- vertical vanishing direction of the median frame (up hint and cross-check) -------
     vp_dir, mid = None, None
@@ -80,84 +213,69 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
         if img is not None:
             vp_dir = geo.vertical_vanishing_direction(img, K, mask=m)
 
-    sfm_info = None
-    cam0_from_cam = None
+    # --- the camera-motion model: cam0_from_cam, metric, every frame ----------------------
     if static:
-        pts_frame, joints_frame, vp_frame = P, lm["joints_cam"], vp_dir
+        cam0_from_cam = np.repeat(np.eye(4)[None], T, 0)
+        cm = {"model": "static", "reason": "the config says so" if mstats["decided_by"] == "config"
+              else mstats.get("reason") or "the background does not move",
+              "rotation": None, "sfm": None, "checks": None}
     else:
         if len(frame_paths) != T:
             raise InputError(landmarks_npz, f"{T} landmark frames but {len(frame_paths)} frames: "
                                             "the moving-camera path needs one landmark row per frame")
-        sfm = sfm_poses(frame_paths, mask_paths, K, W, H, log)
-        # the metric scale from the depth of the feet: first from every frame's lowest foot
-        # points, then again from the still feet found with that scale (camera-frame foot
-        # speeds mean nothing when the camera moves)
-        cand = geo.select_contact_points(P, valid, fps, groups, heights=heights, up=body_up,
-                                         max_speed=np.inf, times=times)
-        for _ in range(2):
-            scale, sinfo = sfm_metric_scale(sfm, cand, K, W)
-            cam0_from_cam = _cam0_from_cam(sfm, scale)
-            Rt, tt = cam0_from_cam[:, :3, :3], cam0_from_cam[:, None, :3, 3]
-            pts_frame = np.einsum("tij,tkj->tki", Rt, P) + tt
-            joints_frame = np.einsum("tij,tkj->tki", Rt, lm["joints_cam"]) + tt
-            up0 = body_up_hint(joints_frame, valid)
-            still = geo.select_contact_points(pts_frame, valid, fps, groups, heights=heights, up=up0,
-                                              times=times)
-            if len(still["frames"]) < MIN_CONTACTS:
-                break
-            cand = geo.select_contact_points(P, np.isin(np.arange(T), still["frames"]) & valid, fps,
-                                             groups, heights=heights, up=body_up, max_speed=np.inf)
-        vp_frame = None if vp_dir is None else cam0_from_cam[mid, :3, :3] @ vp_dir
-        sfm_info = {**sinfo, "n_images": sfm["n_images"], "n_registered": int(sfm["registered"].sum()),
-                    "n_points": int(len(sfm["points"])), "stride": sfm["stride"]}
+        cam0_from_cam, cm = camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps, log)
+    model = cm["model"]
+    pts_frame = _apply(cam0_from_cam, P)
+    joints_frame = _apply(cam0_from_cam, lm["joints_cam"])
+    vp_frame = None if vp_dir is None else cam0_from_cam[mid, :3, :3] @ vp_dir
     body_frame = body_up_hint(joints_frame, valid)
 
-    # the up hint for degenerate contacts: the vertical vanishing direction when it agrees
-    # with the body's vertical, else the body's vertical
-    up_frame, up_from = body_frame, "body"
-    if vp_frame is not None and (body_frame is None or geo.angle_deg(vp_frame, body_frame) <= UP_HINT_VP_MAX_DEG):
-        up_frame, up_from = vp_frame, "vertical_vp"
-
-    contacts = geo.select_contact_points(pts_frame, valid, fps, groups, heights=heights, up=body_frame,
-                                         times=times)
-    contact_method = "still_feet"
-    if len(contacts["points"]) < MIN_CONTACTS:
-        log.warning("only %d still-foot frames: using the lowest foot point of every valid frame",
-                    len(contacts["points"]))
-        contacts = _lowest_points(pts_frame, groups, heights, body_frame, valid)
-        contact_method = "lowest_feet"
-    floor = geo.fit_floor(contacts["points"], up_hint=up_frame)
+    # --- contacts, an upright floor, the world -------------------------------------------
+    contacts, contact_method = choose_contacts(pts_frame, valid, fps, groups, heights, body_frame, times, log)
+    floor, upright = upright_floor(contacts["points"], body_frame, vp_frame, log)
+    up_from = upright["reference"]
     n, d = floor["normal"], floor["d"]
     if floor["degenerate"]:
         log.info("the contacts do not span an area (%s, spread %s m): floor normal from the %s",
-                 floor["degenerate"], np.round(floor["spread"], 3).tolist(),
-                 "up hint (" + up_from + ")" if floor["normal_from"] == "up_hint" else floor["normal_from"])
+                 floor["degenerate"], np.round(floor["spread"], 3).tolist(), floor["normal_from"])
     world_from_cam0 = geo.world_from_floor(n, d)
-    if static:
+    if model == "static":
         cam2world = world_from_cam0
         cam_height = geo.camera_height(n, d)
     else:
         cam2world = world_from_cam0[None] @ cam0_from_cam
         cam_height = float(cam2world[0, 2, 3])
-    log.info("floor: %d of %d contacts within %.0f cm (rms %.1f cm), camera height %.3f m",
-             floor["n_inliers"], floor["n_points"], 100 * geo.FLOOR_INLIER_M, 100 * floor["rms"], cam_height)
+    log.info("floor: %d of %d contacts (%s) within %.0f cm (rms %.1f cm), normal from %s, camera height %.3f m",
+             floor["n_inliers"], floor["n_points"], contact_method, 100 * geo.FLOOR_INLIER_M, 100 * floor["rms"],
+             floor["normal_from"], cam_height)
 
-    # --- gravity cross-check -------------------------------------------------------------
+    # --- gravity cross-check and the world's sanity ----------------------------------------
     vp_check = None
     if vp_frame is not None:
-        vp_check = geo.angle_deg(n, vp_frame)
+        vp_check = min(geo.angle_deg(n, vp_frame), geo.angle_deg(n, -vp_frame))
         if vp_check > VP_CHECK_WARN_DEG:
-            log.warning("the floor normal is %.1f deg from the vertical vanishing direction "
-                        "(more than %.0f): check the floor fit", vp_check, VP_CHECK_WARN_DEG)
+            log.warning("the floor normal is %.1f deg from the vertical vanishing direction (more than %.0f)",
+                        vp_check, VP_CHECK_WARN_DEG)
         else:
             log.info("floor normal vs vertical vanishing direction: %.1f deg", vp_check)
     body_deg = geo.angle_deg(n, body_frame) if body_frame is not None else None
+    Mw = cam2world[None] if model == "static" else cam2world
+    joints_w = _apply(np.broadcast_to(Mw, (T, 4, 4)), lm["joints_cam"])
+    checks = world_checks(joints_w, valid, cam_height)
+    log.info("checks: camera height %.2f m, head above toes in %.1f%% of the valid frames, head height "
+             "(p95) %.2f m, head over the soles %.2f m (median)", cam_height, 100 * checks["head_above_toes_frac"],
+             checks["head_height_p95_m"], checks["head_over_sole_median_m"])
+    if checks["head_above_toes_frac"] < 0.9:
+        log.warning("the head is above the toes in only %.0f%% of the frames: the world may be wrong",
+                    100 * checks["head_above_toes_frac"])
+    if cam_height <= 0:
+        log.warning("the camera is %.2f m below the floor: the floor fit may be wrong", -cam_height)
 
     record = {
         "K": K.tolist(),
         "width": W,
         "height": H,
-        "static": bool(static),
+        "static": model == "static",
         "cam2world": cam2world.tolist(),
         "floor": {
             "normal_cam": n.tolist(),
@@ -169,7 +287,7 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
             "degenerate": floor["degenerate"],
             "spread_m": floor["spread"],
             "inlier_threshold_m": geo.FLOOR_INLIER_M,
-            "frame": "camera" if static else "camera_0",
+            "frame": "camera" if model == "static" else "camera_0",
         },
         "camera_height": cam_height,
         "gravity": {
@@ -178,11 +296,13 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
             "vertical_vp_cam": None if vp_frame is None else vp_frame.tolist(),
             "body_up_cam": None if body_frame is None else body_frame.tolist(),
             "body_up_deg": body_deg,
-            "up_hint_from": up_from if floor["normal_from"] == "up_hint" else None,
+            "up_hint_from": up_from if floor["normal_from"] in ("up_hint", "body", "vertical_vp") else None,
+            "upright": upright,
         },
-        "method": {"intrinsics": intr.get("method"), "motion": "static" if static else "sfm",
-                   "floor": "foot_contacts"},
-        "motion_stats": {**mstats, **({"sfm": sfm_info} if sfm_info else {})},
+        "method": {"intrinsics": intr.get("method"), "motion": model, "floor": "foot_contacts"},
+        "camera_motion": cm,
+        "checks": checks,
+        "motion_stats": {**mstats, **({"sfm": cm["sfm"]} if cm["sfm"] else {})},
         "contacts": {"n": int(len(contacts["frames"])), "n_frames": int(len(np.unique(contacts["frames"]))),
                      "selection": contact_method, "max_speed_mps": geo.CONTACT_MAX_SPEED,
                      "heights_m": CONTACT_HEIGHTS},
@@ -191,9 +311,9 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
                  "n_frames": T},
     }
     write_json(out_json, record)
-    extra = "static camera" if static else "moving camera (SfM)"
-    if floor["normal_from"] == "up_hint":
-        extra += f"; up hint: {up_from}"
-    plot_floor(plot_png, contacts, floor, cam2world if static else cam2world[0],
-               None if static else cam2world, title_extra=extra)
+    extra = {"static": "static camera", "sfm": "moving camera (SfM)", "rotation": "rotating camera"}[model]
+    if floor["normal_from"] != "points":
+        extra += f"; normal from {floor['normal_from']}"
+    plot_floor(plot_png, contacts, floor, cam2world if model == "static" else cam2world[0],
+               None if model == "static" else cam2world, title_extra=extra)
     return record

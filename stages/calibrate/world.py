@@ -119,3 +119,157 @@ def body_up_hint(joints: np.ndarray, valid: np.ndarray) -> np.ndarray | None:
 
 def _lowest_points(P: np.ndarray, groups, heights, up, valid) -> dict:
     return geo.select_contact_points(P, valid, 1.0, groups, heights=heights, up=up, max_speed=np.inf)
+
+
+# ----------------------------------------------------------------------------------------
+# Contacts of a moving body, an upright floor, the body's own speed, the checks
+# ----------------------------------------------------------------------------------------
+
+#: Step contacts (running, jumping, dancing: no foot still for long): a foot touches the floor
+#: in the frames where its sole is within ``STEP_BAND_M`` of its lowest height over
+#: +-``STEP_WINDOW_S``.
+STEP_WINDOW_S = 0.4
+STEP_BAND_M = 0.03
+#: Fewer still-foot contacts than this fraction of the valid frames (or ``MIN_CONTACTS``):
+#: the step contacts are used.
+MIN_STILL_FRAC = 0.1
+#: A fitted floor normal farther than this (deg) from the body's vertical (or from the vertical
+#: vanishing direction, where there is one) is rejected for that direction.
+UPRIGHT_MAX_DEG = 15.0
+#: The body's own speed: the pelvis relative to the lower (standing) ankle, smoothed over this (s).
+BODY_SPEED_SMOOTH_S = 0.3
+
+
+def step_contacts(P: np.ndarray, valid: np.ndarray, groups, heights: np.ndarray, up: np.ndarray,
+                  fps: float, times=None) -> dict:
+    """Contacts from the foot-height minima of each step (the format of
+    :func:`stages.geometry.select_contact_points`; ``speed`` is NaN)."""
+    P = np.asarray(P, dtype=np.float64)
+    T = len(P)
+    up = geo._unit(np.asarray(up, dtype=np.float64))
+    t = np.arange(T) / float(fps) if times is None else np.asarray(times, dtype=np.float64)
+    valid = np.asarray(valid, bool)
+    out_p, out_f, out_k = [], [], []
+    for k, g in enumerate(groups):
+        sole = P[:, g] - np.asarray(heights)[g][None, :, None] * up     # (T, k, 3)
+        h = np.where(np.isfinite(sole).all(-1), sole @ up, np.inf)      # (T, k)
+        low = np.argmin(h, 1)
+        hk = h[np.arange(T), low]
+        ok = valid & np.isfinite(hk)
+        for i in np.flatnonzero(ok):
+            win = ok & (np.abs(t - t[i]) <= STEP_WINDOW_S + 1e-9)
+            if hk[i] <= hk[win].min() + STEP_BAND_M:
+                out_p.append(sole[i, low[i]])
+                out_f.append(i)
+                out_k.append(k)
+    order = np.lexsort((np.asarray(out_k, int), np.asarray(out_f, int))) if out_f else np.zeros(0, int)
+    return {"points": np.asarray(out_p, dtype=np.float64).reshape(-1, 3)[order],
+            "frames": np.asarray(out_f, dtype=np.int64)[order],
+            "feet": np.asarray(out_k, dtype=np.int64)[order],
+            "speed": np.full(len(out_f), np.nan)}
+
+
+def choose_contacts(P, valid, fps, groups, heights, up, times=None, log=None) -> tuple[dict, str]:
+    """Still feet, else step minima, else every valid frame's lowest foot point."""
+    still = geo.select_contact_points(P, valid, fps, groups, heights=heights, up=up, times=times)
+    need = max(MIN_CONTACTS, int(MIN_STILL_FRAC * np.count_nonzero(valid)))
+    if len(still["points"]) >= need:
+        return still, "still_feet"
+    steps = step_contacts(P, valid, groups, heights, up if up is not None else np.array([0.0, -1, 0]), fps, times)
+    if log:
+        log.info("only %d still-foot contacts (need %d): contacts from the foot-height minima of each "
+                 "step (%d)", len(still["points"]), need, len(steps["points"]))
+    if len(steps["points"]) >= MIN_CONTACTS:
+        return steps, "step_minima"
+    if log:
+        log.warning("only %d step contacts: using the lowest foot point of every valid frame", len(steps["points"]))
+    return _lowest_points(P, groups, heights, up, valid), "lowest_feet"
+
+
+def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndarray | None,
+                  log=None) -> tuple[dict, dict]:
+    """The floor through the contacts, upright: up is the side of the floor where the head is.
+
+    The reference vertical is the vertical vanishing direction when it agrees with the body's
+    vertical within ``UPRIGHT_MAX_DEG`` (it is sharper), else the body's. A fitted normal
+    farther than ``UPRIGHT_MAX_DEG`` from it (or from the vanishing direction) is rejected:
+    the normal is then the reference and only the offset comes from the contacts. Returns
+    ``(floor, decision)``; the floor's normal points to the head's side.
+    """
+    ref, ref_from = body_up, "body"
+    if vp_up is not None:
+        vp = geo._unit(vp_up)
+        if body_up is not None and vp @ body_up < 0:     # a vanishing direction has no sign
+            vp = -vp
+        if body_up is None or geo.angle_deg(vp, body_up) <= UPRIGHT_MAX_DEG:
+            ref, ref_from = vp, "vertical_vp"
+    floor = geo.fit_floor(points, up_hint=ref)
+    n = floor["normal"]
+    decision = {"reference": ref_from, "fitted_deg": None, "rejected": False, "reason": None,
+                "max_deg": UPRIGHT_MAX_DEG}
+    if ref is None:
+        return floor, decision
+    if n @ ref < 0:  # fit_floor puts the camera above; the head decides
+        floor = {**floor, "normal": -n, "d": -floor["d"], "residuals": -floor["residuals"]}
+        n = floor["normal"]
+    ang = geo.angle_deg(n, ref)
+    decision["fitted_deg"] = ang
+    checks = [("body", body_up), ("vertical_vp", vp_up if ref_from == "vertical_vp" else None)]
+    bad = [(name, geo.angle_deg(n, v if v @ n >= 0 else -v)) for name, v in checks
+           if v is not None and geo.angle_deg(n, v if v @ n >= 0 else -v) > UPRIGHT_MAX_DEG]
+    if floor["normal_from"] == "points" and (bad or ang > UPRIGHT_MAX_DEG):
+        why = ", ".join(f"{a:.1f} deg from the {nm} vertical" for nm, a in bad) or f"{ang:.1f} deg from the {ref_from}"
+        decision.update(rejected=True, reason=f"the fitted floor normal is {why} (more than {UPRIGHT_MAX_DEG:.0f})")
+        if log:
+            log.warning("%s: the floor normal is taken from the %s, its offset from the feet",
+                        decision["reason"], ref_from)
+        X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        d, inl = geo._offset(X, np.ones(len(X)), ref, geo.FLOOR_INLIER_M)
+        res = X @ ref + d
+        rms = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else float("nan")
+        floor = {**floor, "normal": ref, "d": float(d), "inliers": inl, "rms": rms,
+                 "n_inliers": int(inl.sum()), "normal_from": ref_from, "residuals": res}
+    return floor, decision
+
+
+def body_speed(joints: np.ndarray, valid: np.ndarray, up: np.ndarray, fps: float) -> dict:
+    """The body's own horizontal speed, independent of the camera's translation: the pelvis
+    relative to the lower (standing) ankle, whose world position is still while it stands.
+    ``joints`` in a frame that does not rotate with the camera (its translation does not matter).
+    Returns ``{"median_mps", "p95_mps", "per_frame" (T,)}``."""
+    J = np.asarray(joints, dtype=np.float64)
+    T = len(J)
+    up = geo._unit(up)
+    la, ra, pel = JOINT_INDEX["l_ankle"], JOINT_INDEX["r_ankle"], JOINT_INDEX["pelvis"]
+    stand = np.where(J[:, la] @ up <= J[:, ra] @ up, la, ra)
+    rel = J[:, pel] - J[np.arange(T), stand]
+    rel = rel - (rel @ up)[:, None] * up
+    v = np.full(T, np.nan)
+    ok = np.asarray(valid, bool)
+    i = np.arange(1, T - 1)
+    same = ok[i - 1] & ok[i] & ok[i + 1] & (stand[i - 1] == stand[i + 1])
+    v[i[same]] = np.linalg.norm(rel[i[same] + 1] - rel[i[same] - 1], axis=1) * fps / 2
+    w = max(1, int(round(BODY_SPEED_SMOOTH_S * fps)))
+    sm = np.full(T, np.nan)
+    for t in range(T):  # a running median: a stance switch or a bad frame is one outlier
+        seg = v[max(0, t - w // 2): t + w // 2 + 1]
+        seg = seg[np.isfinite(seg)]
+        if len(seg):
+            sm[t] = np.median(seg)
+    f = sm[np.isfinite(sm)]
+    return {"median_mps": float(np.median(f)) if len(f) else None,
+            "p95_mps": float(np.percentile(f, 95)) if len(f) else None, "per_frame": sm}
+
+
+def world_checks(joints_w: np.ndarray, valid: np.ndarray, cam_height: float) -> dict:
+    """Sanity of the world a clip got: camera height, the head's height, head above toes."""
+    J = np.asarray(joints_w, dtype=np.float64)[np.asarray(valid, bool)]
+    head = J[:, JOINT_INDEX["head"], 2]
+    toes = np.maximum(J[:, JOINT_INDEX["l_foot"], 2], J[:, JOINT_INDEX["r_foot"], 2])
+    above = head > toes
+    soles = np.minimum(J[:, JOINT_INDEX["l_foot"], 2], J[:, JOINT_INDEX["r_foot"], 2])
+    return {"camera_height_m": float(cam_height),
+            "head_above_toes_frac": float(above.mean()) if len(J) else None,
+            "head_height_p95_m": float(np.percentile(head, 95)) if len(J) else None,
+            "head_over_sole_median_m": float(np.median(head - soles)) if len(J) else None,
+            "lowest_toe_median_m": float(np.median(soles)) if len(J) else None}
