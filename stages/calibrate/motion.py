@@ -161,6 +161,11 @@ ROT_MIN_TRACK_FRAC = 0.5
 ROT_MIN_INLIER_FRAC = 0.6
 #: Below this many inliers a frame's rotation is not measured (it is interpolated).
 ROT_MIN_INLIERS = 15
+#: The background moves as a pure rotation (no parallax for structure from motion to measure a
+#: translation from) when the median residual over ALL tracks stays below this (px, analysis
+#: size) and the median inlier fraction above ``ROT_PURE_MIN_INLIER_FRAC``.
+ROT_PURE_MAX_PX = 0.5
+ROT_PURE_MIN_INLIER_FRAC = 0.9
 
 
 def _kabsch_batch(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -253,6 +258,8 @@ def track_rotations(frames, masks, K: np.ndarray, log: logging.Logger | None = N
     measured[0] = True
     n_inl = np.zeros(T, int)
     resid = np.full(T, np.nan)
+    resid_all = np.full(T, np.nan)
+    inl_frac = np.full(T, np.nan)
     keyframes = [0]
 
     def detect(img, bg):
@@ -284,11 +291,12 @@ def track_rotations(frames, masks, K: np.ndarray, log: logging.Logger | None = N
                                                  inlier_rad, seed=t)
                 if Rk is not None and inl.sum() >= ROT_MIN_INLIERS:
                     R_t = key_R @ Rk.T
-                    pred = _bearings(key_pts[inl], Kinv) @ Rk.T
-                    uv = pred[:, :2] / pred[:, 2:3] * f
-                    obs = _bearings(cur_pts[inl], Kinv)
-                    uv_o = obs[:, :2] / obs[:, 2:3] * f
-                    resid[t] = float(np.median(np.linalg.norm(uv - uv_o, axis=1)))
+                    pred = _bearings(key_pts, Kinv) @ Rk.T
+                    obs = _bearings(cur_pts, Kinv)
+                    err = np.linalg.norm(pred[:, :2] / pred[:, 2:3] - obs[:, :2] / obs[:, 2:3], axis=1) * f
+                    resid[t] = float(np.median(err[inl]))
+                    resid_all[t] = float(np.median(err))      # parallax shows here, not in the inliers
+                    inl_frac[t] = float(inl.mean())
         if R_t is not None:
             R_abs[t] = R_t
             measured[t] = True
@@ -314,6 +322,10 @@ def track_rotations(frames, masks, K: np.ndarray, log: logging.Logger | None = N
     stats = {"n_frames": T, "n_measured": int(measured.sum()), "keyframes": keyframes,
              "median_residual_px": float(np.nanmedian(resid)) if np.isfinite(resid).any() else None,
              "median_inliers": float(np.median(n_inl[1:])) if T > 1 else None,
+             "median_residual_all_px": float(np.nanmedian(resid_all)) if np.isfinite(resid_all).any() else None,
+             "median_inlier_frac": float(np.nanmedian(inl_frac)) if np.isfinite(inl_frac).any() else None,
+             "pure_rotation": bool(np.isfinite(resid_all).any() and np.nanmedian(resid_all) < ROT_PURE_MAX_PX
+                                   and np.nanmedian(inl_frac) >= ROT_PURE_MIN_INLIER_FRAC),
              "max_angle_deg": float(ang.max()), "analysis_scale": scale,
              "constants": {"ROT_INLIER_PX": ROT_INLIER_PX, "ROT_MIN_INLIERS": ROT_MIN_INLIERS,
                            "ROT_MIN_TRACKS": ROT_MIN_TRACKS, "ROT_ANALYSIS_SIDE": ROT_ANALYSIS_SIDE}}

@@ -123,6 +123,10 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
     info["rotation"] = rstats
     rot_ok = rstats["n_measured"] >= ROT_MIN_MEASURED_FRAC * T
     try:
+        if rot_ok and rstats["pure_rotation"]:
+            raise SfmRejected(f"skipped: the background moves as a pure rotation (median residual of all "
+                              f"tracks {rstats['median_residual_all_px']:.2f} px), no parallax to measure a "
+                              f"translation from")
         sfm = sfm_poses(frame_paths, mask_paths, K, W, H, log)
         n_reg = int(sfm["registered"].sum())
         info["sfm"] = {"n_images": sfm["n_images"], "n_registered": n_reg, "n_points": int(len(sfm["points"])),
