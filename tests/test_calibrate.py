@@ -567,6 +567,11 @@ def test_moving_camera_poses_from_sfm_at_the_person_scale(tmp_path):
         ang = np.degrees(np.arccos(np.clip((np.trace(R_rel_true.T @ R_rel) - 1) / 2, -1, 1)))
         assert ang < 0.5
     assert rec["motion_stats"]["sfm"]["n_registered"] == T
+    assert rec["camera_motion"]["sfm"]["method"] == "floor_plane"        # the scale from the person's floor
+    # repeatable: SfM is seeded and its mapper runs on one thread
+    out2 = tmp_path / "camera" / "camera2.json"
+    calibrate.run(vj, tmp_path / "segment", lm, intr, out2, tmp_path / "camera" / "floor_fit2.png", {})
+    assert json.loads(out2.read_text())["cam2world"] == json.loads(out.read_text())["cam2world"]
 
 
 def test_fit_floor_two_feet_stance_takes_the_up_hint():

@@ -25,10 +25,13 @@ SFM_SEQUENTIAL_OVERLAP = 10
 SFM_INIT_MIN_TRI_ANGLE_DEG = 4.0
 #: Features on frames no larger than this (longest side, px): a 1080p clip is matched at 1024.
 SFM_MAX_IMAGE_SIZE = 1024
-#: The incremental mapper runs on one thread with a fixed seed: COLMAP's multi-threaded bundle
-#: adjustment is not repeatable, and two runs of one clip must give one camera.json.
+#: SfM runs on one thread with a fixed seed, because two runs of one clip must give one
+#: camera.json: with two extraction threads the images enter the database in a varying order
+#: (other image ids, another reconstruction: measured on the test clip), and COLMAP's threaded
+#: matching and bundle adjustment are not repeatable either.
 SFM_MAPPER_THREADS = 1
 SFM_SEED = 0
+SFM_THREADS = 1
 #: SfM is used only when it registers at least this fraction of the frames given to it.
 SFM_MIN_REGISTERED_FRAC = 0.6
 #: The floor in the SfM cloud: planes whose normal is within this angle (deg) of the body's
@@ -82,6 +85,7 @@ def sfm_poses(frame_paths: list[Path], mask_paths, K: np.ndarray, width: int, he
     use = list(range(0, T, stride))
     if use[-1] != T - 1:
         use.append(T - 1)
+    pycolmap.set_random_seed(SFM_SEED)  # before matching too: its geometric verification is RANSAC
     tmp = Path(tempfile.mkdtemp(prefix="scenemi_sfm_", dir=workdir))
     old_level = pycolmap.logging.minloglevel
     pycolmap.logging.minloglevel = int(os.environ.get("SCENEMI_COLMAP_LOGLEVEL", 2))  # COLMAP's own INFO lines would flood the job's log
@@ -111,7 +115,7 @@ def sfm_poses(frame_paths: list[Path], mask_paths, K: np.ndarray, width: int, he
         reader.camera_params = ",".join(f"{x:.6f}" for x in (K[0, 0], K[1, 1], K[0, 2], K[1, 2]))
         reader.mask_path = os.fspath(mask_dir)
         ext = pycolmap.FeatureExtractionOptions()
-        ext.num_threads = 2
+        ext.num_threads = SFM_THREADS
         ext.use_gpu = False
         ext.max_image_size = SFM_MAX_IMAGE_SIZE
         ext.sift.max_num_features = max_features or SFM_MAX_FEATURES
@@ -120,7 +124,7 @@ def sfm_poses(frame_paths: list[Path], mask_paths, K: np.ndarray, width: int, he
                                   reader_options=reader, extraction_options=ext,
                                   device=pycolmap.Device.cpu)
         match = pycolmap.FeatureMatchingOptions()
-        match.num_threads = 2
+        match.num_threads = SFM_THREADS
         match.use_gpu = False
         pairing = pycolmap.SequentialPairingOptions()
         pairing.overlap = SFM_SEQUENTIAL_OVERLAP
@@ -131,7 +135,6 @@ def sfm_poses(frame_paths: list[Path], mask_paths, K: np.ndarray, width: int, he
         opts = pycolmap.IncrementalPipelineOptions()
         opts.num_threads = SFM_MAPPER_THREADS
         opts.random_seed = SFM_SEED
-        pycolmap.set_random_seed(SFM_SEED)
         opts.ba_refine_focal_length = False
         opts.ba_refine_principal_point = False
         opts.ba_refine_extra_params = False
