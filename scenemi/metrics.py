@@ -1,4 +1,6 @@
-"""Every metric the paper reports: foot skating, smoothness, keyframe/position error, collision.
+"""Every metric the paper reports: foot skating, smoothness, keyframe/position error, collision;
+and the world-frame-from-video metrics of WHAM / GVHMR (RTE, W-MPJPE, WA-MPJPE) with the camera
+checks of the front end (relative camera rotation, camera height, path length, head above toes).
 
 Plain numpy, vectorised. Joints are SMPL-22 world positions ``(T, 22, 3)``, z up, floor at
 z = 0, metres; ``fps`` frames per second. All thresholds live in the constants block below (and
@@ -14,11 +16,14 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS
+from .skeleton import ANKLE_JOINTS, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 
 __all__ = [
     "CONSTANTS", "foot_skating", "foot_skating_prox", "accel", "jerk", "mpje", "mpje_key",
     "mpje_all", "collision", "aggregate", "compute_metrics", "METRIC_KEYS",
+    "rigid_align", "apply_similarity", "rte", "w_mpjpe", "wa_mpjpe", "path_length",
+    "head_above_toes", "camera_rotation_error_deg", "camera_height_error", "compute_world_metrics",
+    "WORLD_METRIC_KEYS",
 ]
 
 # ------------------------------------------------------------------------------ constants
@@ -41,6 +46,12 @@ COLLISION_TOL = 0.0
 CONTACT_DIST = 0.02
 # default frame rate of the project's motion (frames/s); every function takes fps explicitly
 DEFAULT_FPS = 30.0
+# W-MPJPE / WA-MPJPE (WHAM, GVHMR): the sequence is cut into segments of this many frames
+# (the last one shorter), each aligned on its own (frames)
+WORLD_SEGMENT = 100
+# path length: the root path is smoothed by a centred moving average over about this long (s),
+# so frame-to-frame jitter does not count as distance
+PATH_SMOOTH_S = 0.5
 
 CONSTANTS: dict[str, float] = {
     "FOOT_HEIGHT_THRESH": FOOT_HEIGHT_THRESH,
@@ -52,6 +63,8 @@ CONSTANTS: dict[str, float] = {
     "COLLISION_TOL": COLLISION_TOL,
     "CONTACT_DIST": CONTACT_DIST,
     "DEFAULT_FPS": DEFAULT_FPS,
+    "WORLD_SEGMENT": WORLD_SEGMENT,
+    "PATH_SMOOTH_S": PATH_SMOOTH_S,
 }
 
 # the keys compute_metrics can return, in order
@@ -59,6 +72,8 @@ METRIC_KEYS = (
     "foot_skating", "foot_skating_smoothed", "foot_skating_prox", "accel", "jerk",
     "mpje_key", "mpje_all", "collision_frame_ratio", "penetration_max", "contact_ratio",
 )
+# the keys compute_world_metrics returns, in order
+WORLD_METRIC_KEYS = ("rte", "w_mpjpe100", "wa_mpjpe100", "path_length_ratio", "head_above_toes")
 
 
 # ------------------------------------------------------------------------------ validation
@@ -346,3 +361,252 @@ def compute_metrics(joints, fps, reference=None, key_frames=None, vertices=None,
                                    f"got {vx.shape}")
         out.update(collision(vx, scene, valid=v))
     return {k: float(out[k]) for k in METRIC_KEYS if k in out}
+
+
+# ------------------------------------------------------------------------------ world frame
+# An estimated world (camera + floor from a monocular video) differs from the true one by an
+# unknown rigid transform (at least a yaw about the vertical and a horizontal shift). These
+# metrics align the estimate onto the truth first, as WHAM (Shin et al. 2024) and GVHMR (Shen et
+# al. 2024) do, with their evaluation code's definitions.
+def rigid_align(X, Y, with_scale: bool = False):
+    """Least-squares alignment of point sets: ``(s, R, t)`` minimising
+    ``sum_i |s R x_i + t - y_i|^2`` (Umeyama 1991; Kabsch when ``with_scale`` is False, s = 1).
+
+    ``X``, ``Y`` ``(..., N, 3)`` corresponding points (leading dimensions are batches). R is a
+    proper rotation (det +1, a reflection is never returned); ``s`` ``(...,)``, ``R``
+    ``(..., 3, 3)``, ``t`` ``(..., 3)``. With the scale, ``s = tr(D S) / var(X)`` (1 when X has
+    no spread). Apply with :func:`apply_similarity`.
+    """
+    x = np.asarray(X, dtype=np.float64)
+    y = np.asarray(Y, dtype=np.float64)
+    if x.ndim < 2 or x.shape[-1] != 3 or x.shape[-2] < 1:
+        raise InputError(None, f"point sets must have shape (..., N, 3) with N >= 1, got {x.shape}")
+    if y.shape != x.shape:
+        raise InputError(None, f"point sets differ in shape: {x.shape} and {y.shape}")
+    if not (np.isfinite(x).all() and np.isfinite(y).all()):
+        raise InputError(None, "point sets contain NaN or infinite values")
+    mx, my = x.mean(-2), y.mean(-2)
+    x0, y0 = x - mx[..., None, :], y - my[..., None, :]
+    C = np.swapaxes(y0, -1, -2) @ x0 / x.shape[-2]                       # (..., 3, 3) cov(y, x)
+    U, D, Vt = np.linalg.svd(C)
+    d = np.where(np.linalg.det(U @ Vt) < 0, -1.0, 1.0)
+    S = np.ones(D.shape)
+    S[..., 2] = d
+    R = (U * S[..., None, :]) @ Vt
+    if with_scale:
+        var = (x0 ** 2).sum((-1, -2)) / x.shape[-2]
+        s = np.where(var > 0, (D * S).sum(-1) / np.where(var > 0, var, 1.0), 1.0)
+    else:
+        s = np.ones(x.shape[:-2])
+    t = my - s[..., None] * (R @ mx[..., None])[..., 0]
+    return s, R, t
+
+
+def apply_similarity(s, R, t, X) -> np.ndarray:
+    """``s R x + t`` for every point of ``X`` ``(..., N, 3)`` (the output of :func:`rigid_align`)."""
+    X = np.asarray(X, dtype=np.float64)
+    s = np.asarray(s, dtype=np.float64)
+    return s[..., None, None] * (X @ np.swapaxes(R, -1, -2)) + np.asarray(t)[..., None, :]
+
+
+def _check_points(p, min_frames: int, what: str, valid=None, name: str = "root"):
+    """-> (points float64 (T, 3), valid (T,) bool) with at least ``min_frames`` valid frames."""
+    x = np.asarray(p, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise InputError(None, f"{name} must have shape (T, 3), got {x.shape}")
+    v = _check_valid(valid, x.shape[0])
+    if int(v.sum()) < min_frames:
+        raise InputError(None, f"{what} needs at least {min_frames} valid frames, got {int(v.sum())}")
+    if not np.isfinite(x[v]).all():
+        raise InputError(None, f"{name} contains NaN or infinite values in valid frames")
+    return x, v
+
+
+def rte(pred_root, true_root, valid=None) -> float:
+    """Root trajectory error (%), WHAM / GVHMR ``compute_rte``.
+
+    The estimated root trajectory ``pred_root`` (T, 3) is aligned onto ``true_root`` (T, 3) by one
+    rigid transform (rotation + translation, no scale; :func:`rigid_align` over all valid frames);
+    RTE = ``100 * mean_t |aligned_t - true_t| / L`` where ``L`` is the length of the true
+    trajectory, the sum of ``|true[t+1] - true[t]|`` over consecutive valid frames (unsmoothed, as
+    WHAM). An estimate that is only rotated and shifted scores 0; one scaled by ``k`` about any
+    point scores ``100 |k - 1| mean_t |true_t - mean(true)| / L``. Raises when L is 0.
+    """
+    p, v = _check_points(pred_root, 2, "RTE", valid, "pred_root")
+    g, _ = _check_points(true_root, 2, "RTE", v, "true_root")
+    if g.shape != p.shape:
+        raise InputError(None, f"true_root shape {g.shape} differs from pred_root shape {p.shape}")
+    p, g = p[v], g[v]
+    L = float(np.linalg.norm(np.diff(g, axis=0), axis=-1).sum())
+    if not L > 0:
+        raise InputError(None, "RTE needs a true trajectory of non-zero length")
+    s, R, t = rigid_align(p, g)
+    err = np.linalg.norm(apply_similarity(s, R, t, p) - g, axis=-1)
+    return float(100.0 * err.mean() / L)
+
+
+def _segment_errors(pred, true, segment: int, valid, first_two: bool, with_scale: bool, what: str):
+    p, v = _check_joints(pred, 2, what, valid, "pred_joints")
+    g, _ = _check_joints(true, 2, what, v, "true_joints")
+    if g.shape != p.shape:
+        raise InputError(None, f"true_joints shape {g.shape} differs from pred_joints shape {p.shape}")
+    segment = int(segment)
+    if segment < 2:
+        raise InputError(None, f"segment must be at least 2 frames, got {segment}")
+    errs = []
+    for a in range(0, len(p), segment):
+        idx = a + np.flatnonzero(v[a:a + segment])
+        if len(idx) < 2:                       # nothing to align on
+            continue
+        fit = idx[:2] if first_two else idx
+        s, R, t = rigid_align(p[fit].reshape(-1, 3), g[fit].reshape(-1, 3), with_scale)
+        errs.append(np.linalg.norm(apply_similarity(s, R, t, p[idx]) - g[idx], axis=-1).mean(-1))
+    if not errs:
+        raise InputError(None, f"{what} needs a segment with at least 2 valid frames")
+    return np.concatenate(errs)
+
+
+def w_mpjpe(pred_joints, true_joints, segment: int = WORLD_SEGMENT, valid=None,
+            with_scale: bool = True) -> float:
+    """W-MPJPE (m), WHAM / GVHMR (W-MPJPE100 for ``segment`` = 100).
+
+    The sequence is cut into segments of ``segment`` frames (the last one shorter). Each segment
+    of the estimate is aligned onto the truth by the one transform that fits all joints of its
+    first two (valid) frames (``first_align_joints``: Umeyama with scale, as WHAM / GVHMR's
+    code; ``with_scale=False`` for a rigid fit), applied to the whole segment; W-MPJPE is the mean
+    over all (valid) frames of the mean joint distance. So it measures how the estimate drifts
+    from its start within the segment: position, heading and scale drift all count. Segments
+    with fewer than 2 valid frames are skipped.
+    """
+    return float(_segment_errors(pred_joints, true_joints, segment, valid, True, with_scale,
+                                 "W-MPJPE").mean())
+
+
+def wa_mpjpe(pred_joints, true_joints, segment: int = WORLD_SEGMENT, valid=None,
+             with_scale: bool = True) -> float:
+    """WA-MPJPE (m), WHAM / GVHMR (WA-MPJPE100 for ``segment`` = 100): as :func:`w_mpjpe`, but
+    each segment is aligned on all joints of all its (valid) frames (``global_align_joints``,
+    with scale as their code; ``with_scale=False`` for a rigid fit)."""
+    return float(_segment_errors(pred_joints, true_joints, segment, valid, False, with_scale,
+                                 "WA-MPJPE").mean())
+
+
+def _smooth_linear(x: np.ndarray, h: int) -> np.ndarray:
+    """Centred moving average of 2h+1 frames over axis 0, the ends padded by point reflection
+    (``2 x[0] - x[k]``), so a constant-velocity path is left exactly as it is."""
+    h = min(int(h), len(x) - 1)
+    if h < 1:
+        return x
+    pad = np.concatenate([2 * x[:1] - x[h:0:-1], x, 2 * x[-1:] - x[-2:-h - 2:-1]])
+    # window means (not cumulative-sum differences): a still path stays exactly still
+    return np.lib.stride_tricks.sliding_window_view(pad, 2 * h + 1, axis=0).mean(-1)
+
+
+def path_length(root, fps, smooth_s: float = PATH_SMOOTH_S, valid=None) -> float:
+    """Length (m) of the root path ``root`` (T, 3), smoothed so jitter does not count.
+
+    Inside each run of valid frames the path is smoothed by a centred moving average of
+    ``2 h + 1`` frames, ``h = round(smooth_s * fps) // 2`` (15 frames = 0.5 s at 30 fps; the ends
+    padded by point reflection so a straight constant-speed path keeps its length exactly, and
+    h shrinks for runs shorter than the window), then the lengths of the steps are summed;
+    gaps between runs are not counted. ``smooth_s = 0`` gives the raw length.
+    """
+    fps = _check_fps(fps)
+    x, v = _check_points(root, 1, "path length", valid)
+    h = int(round(float(smooth_s) * fps)) // 2
+    total = 0.0
+    for a, b in _runs(v):
+        seg = _smooth_linear(x[a:b], h)
+        total += float(np.linalg.norm(np.diff(seg, axis=0), axis=-1).sum())
+    return total
+
+
+def head_above_toes(joints, valid=None) -> float:
+    """Fraction of (valid) frames whose head joint is higher (z) than both toe joints
+    (``FOOT_JOINTS``); an upside-down or lying-flipped world shows as a low value."""
+    j, v = _check_joints(joints, 1, "head above toes", valid)
+    if not v.any():
+        raise InputError(None, "head above toes needs at least 1 valid frame, got 0")
+    z = j[v][..., 2]
+    return float((z[:, JOINT_INDEX["head"]] > z[:, list(FOOT_JOINTS)].max(-1)).mean())
+
+
+def _rotations(M, name: str) -> np.ndarray:
+    m = np.asarray(M, dtype=np.float64)
+    if m.shape[-2:] in ((4, 4), (3, 3)) and m.ndim in (2, 3):
+        R = m[..., :3, :3]
+        R = R[None] if R.ndim == 2 else R
+        if len(R) and np.isfinite(R).all():
+            return R
+    raise InputError(None, f"{name} must be one 3x3/4x4 or (T, 3|4, 3|4) finite matrices, got {m.shape}")
+
+
+def camera_rotation_error_deg(pred_cam2world, true_cam2world) -> np.ndarray:
+    """(T,) angle (degrees) between the estimated and the true camera rotation of each frame
+    relative to frame 0: ``angle(P_0^T P_t, Q_0^T Q_t)`` with P, Q the rotations of the
+    camera->world transforms. The relative rotation is the same in any world, so the unknown
+    yaw (any rotation) of the estimated world does not count; frame 0 is 0 by construction.
+
+    Each input is (T, 4, 4) or (T, 3, 3), or one matrix for a static camera (broadcast to the
+    other's T). The angle is ``2 asin(|A - B|_F / sqrt 8)``, accurate for small angles.
+    """
+    P, Q = _rotations(pred_cam2world, "pred_cam2world"), _rotations(true_cam2world, "true_cam2world")
+    if len(P) != len(Q):
+        if len(P) == 1:
+            P = np.broadcast_to(P, Q.shape)
+        elif len(Q) == 1:
+            Q = np.broadcast_to(Q, P.shape)
+        else:
+            raise InputError(None, f"camera paths differ in length: {len(P)} and {len(Q)} frames")
+    A = np.swapaxes(P[:1], -1, -2) @ P
+    B = np.swapaxes(Q[:1], -1, -2) @ Q
+    f = np.linalg.norm(A - B, axis=(-1, -2)) / np.sqrt(8.0)
+    return np.degrees(2.0 * np.arcsin(np.clip(f, 0.0, 1.0)))
+
+
+def camera_height_error(pred, true) -> float:
+    """Signed camera height error (m), estimate minus truth (> 0: the camera is estimated too
+    high, the world too large). Each argument is a height (m, above the floor z = 0) or a
+    camera->world 4x4 / (T, 4, 4), whose first frame's translation z is the height."""
+    def height(h, name):
+        a = np.asarray(h, dtype=np.float64)
+        if a.ndim == 0:
+            z = float(a)
+        elif a.shape[-2:] == (4, 4) and a.ndim in (2, 3) and a.size:
+            z = float(a.reshape(-1, 4, 4)[0, 2, 3])
+        else:
+            raise InputError(None, f"{name} must be a height or camera->world 4x4 matrices, got shape {a.shape}")
+        if not np.isfinite(z):
+            raise InputError(None, f"{name} camera height is not finite")
+        return z
+    return height(pred, "pred") - height(true, "true")
+
+
+def compute_world_metrics(pred_joints, true_joints, fps, valid=None,
+                          segment: int = WORLD_SEGMENT) -> dict[str, float | None]:
+    """The world-frame metrics of an estimate against the truth (both (T, 22, 3), the same
+    frames): ``rte`` (%, pelvis), ``w_mpjpe100``, ``wa_mpjpe100`` (m), ``path_length_ratio``
+    (smoothed pelvis path, estimate / truth) and the estimate's ``head_above_toes``. A metric
+    that cannot be computed (a standing person's path of zero length) is None."""
+    fps = _check_fps(fps)
+    p, v = _check_joints(pred_joints, 2, "world metrics", valid, "pred_joints")
+    g, _ = _check_joints(true_joints, 2, "world metrics", v, "true_joints")
+    out: dict[str, float | None] = {}
+
+    def attempt(key, f):
+        try:
+            out[key] = float(f())
+        except InputError:
+            out[key] = None
+    attempt("rte", lambda: rte(p[:, 0], g[:, 0], v))
+    attempt("w_mpjpe100", lambda: w_mpjpe(p, g, segment, v))
+    attempt("wa_mpjpe100", lambda: wa_mpjpe(p, g, segment, v))
+
+    def ratio():
+        true_len = path_length(g[:, 0], fps, valid=v)
+        if not true_len > 0:
+            raise InputError(None, "the true path has zero length")
+        return path_length(p[:, 0], fps, valid=v) / true_len
+    attempt("path_length_ratio", ratio)
+    attempt("head_above_toes", lambda: head_above_toes(p, v))
+    return out
