@@ -494,7 +494,9 @@ def test_run_writes_the_camera_record_and_plot(tmp_path, standing):
     assert M.shape == (4, 4) and M[2, 3] == pytest.approx(rec["camera_height"])
     up_true = CAM_R @ np.array([0, 0, 1.0])
     assert geo.angle_deg(disk["floor"]["normal_cam"], up_true) < (3.0 if standing else 2.0)
-    assert disk["floor"]["normal_from"] == ("up_hint" if standing else "points")
+    # the walk is an arc of 2 m (second principal spread 0.16 m): too narrow to turn the plane by,
+    # so the vanishing direction gives the normal and the feet its offset
+    assert disk["floor"]["normal_from"] == ("up_hint" if standing else "vertical_vp")
     assert disk["gravity"]["vp_check_deg"] is not None and disk["gravity"]["vp_check_deg"] < 3.0
     img = cv2.imread(str(png))
     assert img is not None and img.shape[0] > 200 and img.std() > 5
@@ -516,7 +518,9 @@ def test_run_rejects_landmarks_without_a_person(tmp_path):
 
 def test_moving_camera_without_pycolmap_degrades_to_rotation_and_says_why(tmp_path, monkeypatch):
     import sys
+    from stages.calibrate import motion
     monkeypatch.setitem(sys.modules, "pycolmap", None)  # import pycolmap -> ImportError
+    monkeypatch.setattr(motion, "ROT_PURE_MAX_PX", -1.0)  # these still frames would skip SfM
     vj, intr, lm = _stage_inputs(tmp_path, n_frames=4)
     rec = calibrate.run(vj, None, lm, intr, tmp_path / "c.json", tmp_path / "c.png", {"static_camera": False})
     assert rec["method"]["motion"] == "rotation" and rec["static"] is False

@@ -44,8 +44,9 @@ SFM_FLOOR_RANSAC_ITERS = 1000
 #: Per-frame scale estimates (metric camera height / SfM camera height) whose 90th and 10th
 #: percentiles differ more than this factor mean a failed reconstruction.
 SFM_SCALE_MAX_SPREAD = 1.6
-#: Foot frames within this (m) of the lowest foot height stand on the floor (scale refinement).
-SFM_STANCE_BAND_M = 0.05
+#: This fraction of the per-frame scale estimates, the lowest, is left out (frames whose lowest
+#: foot is lifted: a runner's flight phases).
+SFM_SCALE_DROP_FRAC = 0.3
 #: Metric scale (secondary): SfM points within these radii (fractions of the image width, tried in turn)
 #: of a foot contact's image position give the depth ratio (PnP depth / SfM depth).
 SFM_SCALE_RADII = (0.03, 0.06, 0.12)
@@ -297,8 +298,8 @@ def sfm_floor_scale(sfm: dict, foot_pts: np.ndarray, heights: np.ndarray, valid:
     In every valid frame the lowest sole point (foot point minus its height above the sole,
     along the floor normal in that camera) gives the camera's metric height above the floor,
     ``-n_t . sole``; the SfM floor plane gives the same camera's height in SfM units. Their
-    ratio is one estimate a frame; the frames whose foot stands on the floor at the median
-    scale (within ``SFM_STANCE_BAND_M`` of the lowest) give the scale, their median. A spread
+    ratio is one estimate a frame; without the lowest ``SFM_SCALE_DROP_FRAC`` of them (frames
+    with a lifted foot), their median is the scale. A spread
     of the estimates beyond ``SFM_SCALE_MAX_SPREAD`` (p90 / p10) rejects the reconstruction.
     """
     R, C = sfm["R"], sfm["C"]
@@ -313,9 +314,9 @@ def sfm_floor_scale(sfm: dict, foot_pts: np.ndarray, heights: np.ndarray, valid:
     if ok.sum() < 3:
         raise SfmRejected(f"only {int(ok.sum())} frames with feet below the camera to fix the metric scale")
     r = m[ok] / h_sfm[ok]
-    s0 = float(np.median(r))
-    lift = s0 * h_sfm[ok] - m[ok]                               # foot height above the floor (m)
-    stance = lift < np.percentile(lift, 10) + SFM_STANCE_BAND_M
+    # a lifted foot (swing, flight) makes its frame's ratio smaller, never larger: the lowest
+    # ratios are left out, the median of the rest is the scale
+    stance = r >= np.percentile(r, 100 * SFM_SCALE_DROP_FRAC)
     s = float(np.median(r[stance]))
     p10, p90 = np.percentile(r, [10, 90])
     spread = float(p90 / p10) if p10 > 0 else float("inf")

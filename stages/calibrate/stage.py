@@ -40,7 +40,7 @@ from .motion import decide_static, track_rotations
 from .plots import plot_floor
 from .sfm import (SFM_MIN_REGISTERED_FRAC, SfmRejected, _cam0_from_cam, sfm_floor_plane, sfm_floor_scale,
                   sfm_poses)
-from .world import (CONTACT_HEIGHTS, VP_CHECK_WARN_DEG, body_speed, body_up_hint, choose_contacts, foot_points,
+from .world import (CONTACT_HEIGHTS, VP_BODY_MAX_DEG, VP_CHECK_WARN_DEG, body_speed, body_up_hint, choose_contacts, foot_points,
                     read_landmarks, upright_floor, world_checks)
 
 #: The rotation model stands when the tracker measured at least this fraction of the frames.
@@ -110,15 +110,19 @@ def check_sfm_path(M: np.ndarray, joints: np.ndarray, valid: np.ndarray, fps: fl
 
 
 def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
-                  log: logging.Logger) -> tuple[np.ndarray, dict]:
+                  log: logging.Logger, vp_dir=None, vp_frame: int | None = None) -> tuple[np.ndarray, dict]:
     """The moving camera's model: ``sfm`` when it stands, else ``rotation``, else ``static``.
 
     Returns ``(cam0_from_cam (T, 4, 4), info)``: metric poses of every camera in the first
-    camera's frame, and ``{"model", "reason", "rotation", "sfm", "checks"}``.
+    camera's frame, and ``{"model", "reason", "rotation", "sfm", "checks", "floor_normal_cam0"}``
+    (the SfM cloud's floor normal in the first camera's frame, for the sfm model). ``vp_dir``:
+    the vertical vanishing direction of frame ``vp_frame`` (camera frame), the sharper vertical
+    to find the floor in the SfM cloud by.
     """
     T = lm["T"]
     J = lm["joints_cam"]
-    info: dict = {"model": None, "reason": None, "rotation": None, "sfm": None, "checks": None}
+    info: dict = {"model": None, "reason": None, "rotation": None, "sfm": None, "checks": None,
+                  "floor_normal_cam0": None}
     R_rot, rstats = track_rotations(frame_paths, mask_paths, K, log)
     info["rotation"] = rstats
     rot_ok = rstats["n_measured"] >= ROT_MIN_MEASURED_FRAC * T
@@ -137,11 +141,17 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
         up_w = body_up_hint(np.einsum("tji,tkj->tki", sfm["R"], J), valid)   # R^T: camera -> SfM world
         if up_w is None:
             raise SfmRejected("no upright body to tell the SfM floor by")
+        if vp_dir is not None:  # sharper than the body's vertical, when the two roughly agree
+            vp_w = sfm["R"][vp_frame].T @ vp_dir
+            vp_w = vp_w * np.sign(vp_w @ up_w)
+            if geo.angle_deg(vp_w, up_w) <= VP_BODY_MAX_DEG:
+                up_w = vp_w
         plane = sfm_floor_plane(sfm, up_w)
         scale, sinfo = sfm_floor_scale(sfm, P, heights, valid, plane)
         info["sfm"].update(sinfo)
         M = _cam0_from_cam(sfm, scale)
         info["checks"] = check_sfm_path(M, J, valid, fps)
+        info["floor_normal_cam0"] = (sfm["R"][0] @ plane["normal"]).tolist()
         info.update(model="sfm", reason=f"structure from motion registered {n_reg} of {sfm['n_images']} "
                                         f"frames; metric scale {scale:.4g} m/unit from the person's floor")
         log.info("camera model: sfm (%s)", info["reason"])
@@ -222,12 +232,13 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
         cam0_from_cam = np.repeat(np.eye(4)[None], T, 0)
         cm = {"model": "static", "reason": "the config says so" if mstats["decided_by"] == "config"
               else mstats.get("reason") or "the background does not move",
-              "rotation": None, "sfm": None, "checks": None}
+              "rotation": None, "sfm": None, "checks": None, "floor_normal_cam0": None}
     else:
         if len(frame_paths) != T:
             raise InputError(landmarks_npz, f"{T} landmark frames but {len(frame_paths)} frames: "
                                             "the moving-camera path needs one landmark row per frame")
-        cam0_from_cam, cm = camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps, log)
+        cam0_from_cam, cm = camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps, log,
+                                          vp_dir=vp_dir, vp_frame=mid)
     model = cm["model"]
     pts_frame = _apply(cam0_from_cam, P)
     joints_frame = _apply(cam0_from_cam, lm["joints_cam"])
@@ -236,7 +247,8 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
 
     # --- contacts, an upright floor, the world -------------------------------------------
     contacts, contact_method = choose_contacts(pts_frame, valid, fps, groups, heights, body_frame, times, log)
-    floor, upright = upright_floor(contacts["points"], body_frame, vp_frame, log)
+    scene_up = None if cm.get("floor_normal_cam0") is None else np.asarray(cm["floor_normal_cam0"])
+    floor, upright = upright_floor(contacts["points"], body_frame, vp_frame, scene_up, log)
     up_from = upright["reference"]
     n, d = floor["normal"], floor["d"]
     if floor["degenerate"]:

@@ -136,6 +136,12 @@ MIN_STILL_FRAC = 0.1
 #: A fitted floor normal farther than this (deg) from the body's vertical (or from the vertical
 #: vanishing direction, where there is one) is rejected for that direction.
 UPRIGHT_MAX_DEG = 15.0
+#: A vertical vanishing direction farther than this (deg) from the body's vertical is not taken
+#: as the vertical (it is wider than UPRIGHT_MAX_DEG: the body's vertical is the weaker estimate).
+VP_BODY_MAX_DEG = 30.0
+#: Contacts whose second principal spread is below this (m) lie along a line: their plane can
+#: turn about it, so a sharper vertical (SfM floor, vanishing direction) gives the normal.
+FLOOR_AREA_MIN_SPREAD_M = 0.5
 #: The body's own speed: the pelvis relative to the lower (standing) ankle, smoothed over this (s).
 BODY_SPEED_SMOOTH_S = 0.3
 
@@ -187,26 +193,32 @@ def choose_contacts(P, valid, fps, groups, heights, up, times=None, log=None) ->
 
 
 def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndarray | None,
-                  log=None) -> tuple[dict, dict]:
+                  scene_up: np.ndarray | None = None, log=None) -> tuple[dict, dict]:
     """The floor through the contacts, upright: up is the side of the floor where the head is.
 
-    The reference vertical is the vertical vanishing direction when it agrees with the body's
-    vertical within ``UPRIGHT_MAX_DEG`` (it is sharper), else the body's. A fitted normal
-    farther than ``UPRIGHT_MAX_DEG`` from it (or from the vanishing direction) is rejected:
-    the normal is then the reference and only the offset comes from the contacts. Returns
-    ``(floor, decision)``; the floor's normal points to the head's side.
+    The reference vertical, sharpest first: ``scene_up`` (the floor of a structure-from-motion
+    cloud: thousands of points), the vertical vanishing direction (when it is within
+    ``VP_BODY_MAX_DEG`` of the body's vertical: a vanishing direction far from it is some other
+    direction), the body's mean vertical (a prior: a lean or a depth-ambiguous torso tilts it).
+    The plane fitted to the contacts is kept only when they span an area (second principal
+    spread >= ``FLOOR_AREA_MIN_SPREAD_M``; a walk along a line leaves the plane free to turn
+    about it) and its normal is within ``UPRIGHT_MAX_DEG`` of the reference and of the body;
+    otherwise the normal is the reference and only the offset comes from the contacts.
+    Returns ``(floor, decision)``; the floor's normal points to the head's side.
     """
+    def signed(v):
+        v = geo._unit(np.asarray(v, dtype=np.float64))
+        return -v if body_up is not None and v @ body_up < 0 else v   # directions have no sign
+
     ref, ref_from = body_up, "body"
-    if vp_up is not None:
-        vp = geo._unit(vp_up)
-        if body_up is not None and vp @ body_up < 0:     # a vanishing direction has no sign
-            vp = -vp
-        if body_up is None or geo.angle_deg(vp, body_up) <= UPRIGHT_MAX_DEG:
-            ref, ref_from = vp, "vertical_vp"
+    if vp_up is not None and (body_up is None or geo.angle_deg(signed(vp_up), body_up) <= VP_BODY_MAX_DEG):
+        ref, ref_from = signed(vp_up), "vertical_vp"
+    if scene_up is not None:
+        ref, ref_from = signed(scene_up), "sfm_floor"
     floor = geo.fit_floor(points, up_hint=ref)
     n = floor["normal"]
     decision = {"reference": ref_from, "fitted_deg": None, "rejected": False, "reason": None,
-                "max_deg": UPRIGHT_MAX_DEG}
+                "max_deg": UPRIGHT_MAX_DEG, "area_min_spread_m": FLOOR_AREA_MIN_SPREAD_M}
     if ref is None:
         return floor, decision
     if n @ ref < 0:  # fit_floor puts the camera above; the head decides
@@ -214,12 +226,17 @@ def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndar
         n = floor["normal"]
     ang = geo.angle_deg(n, ref)
     decision["fitted_deg"] = ang
-    checks = [("body", body_up), ("vertical_vp", vp_up if ref_from == "vertical_vp" else None)]
-    bad = [(name, geo.angle_deg(n, v if v @ n >= 0 else -v)) for name, v in checks
-           if v is not None and geo.angle_deg(n, v if v @ n >= 0 else -v) > UPRIGHT_MAX_DEG]
-    if floor["normal_from"] == "points" and (bad or ang > UPRIGHT_MAX_DEG):
-        why = ", ".join(f"{a:.1f} deg from the {nm} vertical" for nm, a in bad) or f"{ang:.1f} deg from the {ref_from}"
-        decision.update(rejected=True, reason=f"the fitted floor normal is {why} (more than {UPRIGHT_MAX_DEG:.0f})")
+    if floor["normal_from"] != "points":
+        return floor, decision
+    why = []
+    for name, v in ((ref_from, ref), ("body", body_up if ref_from != "body" else None)):
+        if v is not None and geo.angle_deg(n, v) > UPRIGHT_MAX_DEG:
+            why.append(f"{geo.angle_deg(n, v):.1f} deg from the {name} vertical (more than {UPRIGHT_MAX_DEG:.0f})")
+    if floor["spread"][1] < FLOOR_AREA_MIN_SPREAD_M and ref_from != "body":
+        why.append(f"fitted to contacts along a line (spread across it {floor['spread'][1]:.2f} m, less "
+                   f"than {FLOOR_AREA_MIN_SPREAD_M}), {ang:.1f} deg from the {ref_from}")
+    if why:
+        decision.update(rejected=True, reason="the fitted floor normal is " + "; ".join(why))
         if log:
             log.warning("%s: the floor normal is taken from the %s, its offset from the feet",
                         decision["reason"], ref_from)
