@@ -55,6 +55,7 @@ _ARTIFACTS: dict[str, tuple[str, str | None]] = {
     "intrinsics_json": ("camera", "intrinsics.json"),
     "camera_json": ("camera", "camera.json"),
     "floor_plot": ("camera", "floor_fit.png"),
+    "camera_motion_plot": ("camera", "camera_motion.png"),
     "depth_dir": ("depth", None),
     "landmarks": ("hmr", "landmarks.npz"),
     "motion_cam": ("hmr", "motion_cam.npz"),
@@ -144,6 +145,10 @@ class Layout:
     def floor_plot(self, video: str) -> Path:
         """``camera/floor_fit.png``: the floor fit (contact points, inliers, plane)."""
         return self._artifact("floor_plot", video)
+
+    def camera_motion_plot(self, video: str) -> Path:
+        """``camera/camera_motion.png``: the camera and person paths, the camera's rotation, speeds."""
+        return self._artifact("camera_motion_plot", video)
 
     def camera_json(self, video: str) -> Path:
         """``camera/camera.json``: K, size, static, cam2world, floor, camera_height, method."""

@@ -107,8 +107,11 @@ def test_pure_rotation_clip_completes_with_the_rotation_model(tmp_path):
     frames, Q = rotating_clip()
     vj, intr, lm, R_t = _rotating_stage_inputs(tmp_path, frames, Q)
     out = tmp_path / "camera" / "camera.json"
-    rec = calibrate.run(vj, None, lm, intr, out, tmp_path / "camera" / "floor_fit.png", {})
+    png = tmp_path / "camera" / "camera_motion.png"
+    rec = calibrate.run(vj, None, lm, intr, out, tmp_path / "camera" / "floor_fit.png", {}, motion_png=png)
     assert rec["method"]["motion"] == "rotation" and rec["static"] is False
+    img = cv2.imread(str(png))
+    assert img is not None and img.shape[1] > 1000 and img.std() > 5
     assert "structure from motion not used" in rec["camera_motion"]["reason"]
     M = np.asarray(json.loads(out.read_text())["cam2world"])
     assert M.shape == (len(frames), 4, 4)

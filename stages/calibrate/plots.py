@@ -71,3 +71,78 @@ def plot_floor(path, contacts: dict, floor: dict, cam2world0: np.ndarray, trajec
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=90)
     plt.close(fig)
+
+
+def plot_camera_motion(path, cam2world: np.ndarray, root_world: np.ndarray, valid: np.ndarray, fps: float,
+                       model: str, reason: str, legs_speed=None, tracked_rot=None) -> None:
+    """The camera's motion at a glance (``camera/camera_motion.png``): a top view of the camera
+    path and the person's root path in the world, the camera's rotation from frame 0 (yaw,
+    pitch, roll about the world axes; the rotation tracker's beside it when SfM won), and the
+    speeds: camera, person (root, smoothed 0.5 s) and the person's legs (camera-independent)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.spatial.transform import Rotation
+
+    M = np.asarray(cam2world, dtype=np.float64)
+    T = len(root_world)
+    if M.ndim == 2:
+        M = np.repeat(M[None], T, 0)
+    t = np.arange(T) / fps
+    C = M[:, :3, 3]
+    valid = np.asarray(valid, bool)
+    fig, ax = plt.subplots(1, 3, figsize=(16, 4.8))
+    a = ax[0]
+    a.plot(C[:, 0], C[:, 1], "-", c="tab:blue", lw=1.5, label="camera")
+    step = max(1, T // 12)
+    for i in range(0, T, step):
+        f = M[i, :3, 2]
+        a.arrow(C[i, 0], C[i, 1], 0.4 * f[0], 0.4 * f[1], head_width=0.08, color="tab:blue", alpha=0.6)
+    r = np.where(valid[:, None], root_world, np.nan)
+    a.plot(r[:, 0], r[:, 1], "-", c="tab:orange", lw=1.5, label="person (pelvis)")
+    a.plot(r[valid][:1, 0], r[valid][:1, 1], "o", c="tab:orange")
+    a.set_xlabel("world x (m)")
+    a.set_ylabel("world y (m)")
+    a.set_title("top view (arrows: the camera's optical axis)")
+    a.axis("equal")
+    a.grid(alpha=0.3)
+    a.legend(fontsize=8)
+    b = ax[1]
+    rel = np.einsum("ji,tjk->tik", M[0, :3, :3], M[:, :3, :3])          # cam_t -> cam_0
+    # as angles about the first camera's axes: pan (about its y), tilt (x), roll (z)
+    e = Rotation.from_matrix(rel).as_euler("yxz", degrees=True)
+    for k, (name, c) in enumerate((("pan", "tab:blue"), ("tilt", "tab:green"), ("roll", "tab:red"))):
+        b.plot(t, e[:, k], c=c, lw=1.5, label=name)
+        if tracked_rot is not None:
+            et = Rotation.from_matrix(np.asarray(tracked_rot)).as_euler("yxz", degrees=True)
+            b.plot(t, et[:, k], "--", c=c, lw=1, alpha=0.7, label=f"{name} (tracker)" if k == 0 else None)
+    b.set_xlabel("time (s)")
+    b.set_ylabel("degrees from frame 0")
+    b.set_title("camera rotation")
+    b.grid(alpha=0.3)
+    b.legend(fontsize=8)
+    c = ax[2]
+    if T > 1:
+        c.plot(t[1:], np.linalg.norm(np.diff(C, axis=0), axis=1) * fps, c="tab:blue", lw=1, label="camera")
+        w = max(1, int(round(0.5 * fps)))
+        rs = np.stack([np.convolve(np.nan_to_num(r[:, j]), np.ones(w) / w, mode="same") for j in range(3)], 1)
+        v = np.linalg.norm(np.diff(rs, axis=0), axis=1) * fps
+        v[~(valid[1:] & valid[:-1])] = np.nan
+        h = w // 2                                   # the moving average's ends are partial
+        if h:
+            v[:h] = np.nan
+            v[-h:] = np.nan
+        c.plot(t[1:], v, c="tab:orange", lw=1.5, label="person (root, 0.5 s)")
+    if legs_speed is not None:
+        c.plot(t, legs_speed, c="tab:purple", lw=1, label="person's legs")
+    c.set_xlabel("time (s)")
+    c.set_ylabel("m/s")
+    c.set_title("speeds")
+    c.grid(alpha=0.3)
+    c.legend(fontsize=8)
+    import textwrap
+    fig.suptitle("\n".join(textwrap.wrap(f"camera model: {model}: {reason}", 170)[:3]), fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
+    plt.close(fig)

@@ -37,7 +37,7 @@ from .. import geometry as geo
 from .intrinsics import PRODUCER, read_intrinsics
 from .inputs import _frame_paths, _load_gray, _mask_paths
 from .motion import decide_static, track_rotations
-from .plots import plot_floor
+from .plots import plot_camera_motion, plot_floor
 from .sfm import (SFM_MIN_REGISTERED_FRAC, SfmRejected, _cam0_from_cam, sfm_floor_plane, sfm_floor_scale,
                   sfm_poses)
 from .world import (CONTACT_HEIGHTS, VP_BODY_MAX_DEG, VP_CHECK_WARN_DEG, body_speed, body_up_hint, choose_contacts, foot_points,
@@ -125,6 +125,7 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
                   "floor_normal_cam0": None}
     R_rot, rstats = track_rotations(frame_paths, mask_paths, K, log)
     info["rotation"] = rstats
+    info["_tracked_rot"] = R_rot                     # for the picture, not for camera.json
     rot_ok = rstats["n_measured"] >= ROT_MIN_MEASURED_FRAC * T
     try:
         if rot_ok and rstats["pure_rotation"]:
@@ -173,8 +174,9 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
 
 
 def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_png,
-        cfg: dict | None = None, log: logging.Logger | None = None) -> dict:
-    """Camera record (``camera/camera.json``) and the floor plot (``camera/floor_fit.png``).
+        cfg: dict | None = None, log: logging.Logger | None = None, *, motion_png=None) -> dict:
+    """Camera record (``camera/camera.json``), the floor plot (``camera/floor_fit.png``) and,
+    with ``motion_png``, the camera-motion plot (``camera/camera_motion.png``).
 
     See the module docstring; the record's keys: ``K, width, height, static, cam2world (4x4,
     or one per frame when moving), floor {normal_cam, d_cam, n_points, n_inliers, rms_m,
@@ -326,10 +328,17 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
                  "frame": "cam2world: camera (OpenCV: x right, y down, z forward) -> world (z up, floor z = 0)",
                  "n_frames": T},
     }
+    tracked = cm.pop("_tracked_rot", None)
     write_json(out_json, record)
     extra = {"static": "static camera", "sfm": "moving camera (SfM)", "rotation": "rotating camera"}[model]
     if floor["normal_from"] != "points":
         extra += f"; normal from {floor['normal_from']}"
     plot_floor(plot_png, contacts, floor, cam2world if model == "static" else cam2world[0],
                None if model == "static" else cam2world, title_extra=extra)
+    if motion_png is not None:
+        legs = body_speed(_apply(_rotation_only(np.broadcast_to(Mw, (T, 4, 4))[:, :3, :3].copy()), lm["joints_cam"]),
+                          valid, np.array([0.0, 0.0, 1.0]), fps)["per_frame"]
+        plot_camera_motion(motion_png, cam2world, joints_w[:, JOINT_INDEX["pelvis"]], valid, fps, model,
+                           cm["reason"] or "", legs_speed=legs,
+                           tracked_rot=tracked if model == "sfm" else None)
     return record

@@ -3,9 +3,10 @@
 # intrinsics: camera/intrinsics.json, in this order of preference: the config (`intrinsics`), a
 #   calibration file (`calibration_file`, or one next to the video, e.g. PROX calibration/Color.json),
 #   vanishing points of line segments, the field-of-view prior (`fov_prior_deg`).
-# calibrate: camera/camera.json {K, width, height, static, cam2world, floor, camera_height, ...}
-#   and camera/floor_fit.png: static or moving camera from the background motion, gravity and the
-#   floor plane from the person's foot contacts (cross-checked with the vertical vanishing point).
+# calibrate: camera/camera.json {K, width, height, static, cam2world, floor, camera_height,
+#   method.motion (static | rotation | sfm), camera_motion (why), checks, ...}, camera/floor_fit.png
+#   and camera/camera_motion.png: the camera-motion model that stands (SfM, else the rotation
+#   from background tracks, else static), an upright floor from the person's foot contacts.
 
 
 rule intrinsics:
@@ -36,6 +37,7 @@ rule calibrate:
     output:
         camera_json=LAYOUT.pattern("camera_json"),
         floor_plot=LAYOUT.pattern("floor_plot"),
+        motion_plot=LAYOUT.pattern("camera_motion_plot"),
     params:
         cfg=stage_config("static_camera"),
     log:
@@ -48,4 +50,5 @@ rule calibrate:
 
         with stage_log("calibrate", log[0]) as logger:
             calibrate.run(input.video_json, os.path.dirname(input.segment_json), input.landmarks,
-                          input.intrinsics_json, output.camera_json, output.floor_plot, params.cfg, log=logger)
+                          input.intrinsics_json, output.camera_json, output.floor_plot, params.cfg, log=logger,
+                          motion_png=output.motion_plot)
