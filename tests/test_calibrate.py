@@ -494,9 +494,10 @@ def test_run_writes_the_camera_record_and_plot(tmp_path, standing):
     assert M.shape == (4, 4) and M[2, 3] == pytest.approx(rec["camera_height"])
     up_true = CAM_R @ np.array([0, 0, 1.0])
     assert geo.angle_deg(disk["floor"]["normal_cam"], up_true) < (3.0 if standing else 2.0)
-    # the walk is an arc of 2 m (second principal spread 0.16 m): too narrow to turn the plane by,
-    # so the vanishing direction gives the normal and the feet its offset
-    assert disk["floor"]["normal_from"] == ("up_hint" if standing else "vertical_vp")
+    # standing: two feet; walking: an arc of 2 m (second principal spread 0.16 m), too narrow to
+    # turn the plane by: either way the vanishing direction gives the normal, the feet its offset
+    assert disk["floor"]["normal_from"] == "up_hint" and disk["floor"]["degenerate"] is not None
+    assert disk["gravity"]["upright"]["reference"] == "vertical_vp"
     assert disk["gravity"]["vp_check_deg"] is not None and disk["gravity"]["vp_check_deg"] < 3.0
     img = cv2.imread(str(png))
     assert img is not None and img.shape[0] > 200 and img.std() > 5

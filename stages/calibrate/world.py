@@ -201,9 +201,11 @@ def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndar
     ``VP_BODY_MAX_DEG`` of the body's vertical: a vanishing direction far from it is some other
     direction), the body's mean vertical (a prior: a lean or a depth-ambiguous torso tilts it).
     The plane fitted to the contacts is kept only when they span an area (second principal
-    spread >= ``FLOOR_AREA_MIN_SPREAD_M``; a walk along a line leaves the plane free to turn
+    spread >= ``FLOOR_AREA_MIN_SPREAD_M``: a walk along a line leaves the plane free to turn
     about it) and its normal is within ``UPRIGHT_MAX_DEG`` of the reference and of the body;
-    otherwise the normal is the reference and only the offset comes from the contacts.
+    otherwise the normal is the reference (the body's vertical made orthogonal to a long line
+    of contacts across the view, :func:`stages.geometry.fit_floor`) and only the offset comes
+    from the contacts.
     Returns ``(floor, decision)``; the floor's normal points to the head's side.
     """
     def signed(v):
@@ -215,7 +217,8 @@ def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndar
         ref, ref_from = signed(vp_up), "vertical_vp"
     if scene_up is not None:
         ref, ref_from = signed(scene_up), "sfm_floor"
-    floor = geo.fit_floor(points, up_hint=ref)
+    sharp = ref_from != "body"
+    floor = geo.fit_floor(points, up_hint=ref, min_spread=FLOOR_AREA_MIN_SPREAD_M)
     n = floor["normal"]
     decision = {"reference": ref_from, "fitted_deg": None, "rejected": False, "reason": None,
                 "max_deg": UPRIGHT_MAX_DEG, "area_min_spread_m": FLOOR_AREA_MIN_SPREAD_M}
@@ -226,15 +229,15 @@ def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndar
         n = floor["normal"]
     ang = geo.angle_deg(n, ref)
     decision["fitted_deg"] = ang
-    if floor["normal_from"] != "points":
-        return floor, decision
     why = []
-    for name, v in ((ref_from, ref), ("body", body_up if ref_from != "body" else None)):
-        if v is not None and geo.angle_deg(n, v) > UPRIGHT_MAX_DEG:
-            why.append(f"{geo.angle_deg(n, v):.1f} deg from the {name} vertical (more than {UPRIGHT_MAX_DEG:.0f})")
-    if floor["spread"][1] < FLOOR_AREA_MIN_SPREAD_M and ref_from != "body":
-        why.append(f"fitted to contacts along a line (spread across it {floor['spread'][1]:.2f} m, less "
-                   f"than {FLOOR_AREA_MIN_SPREAD_M}), {ang:.1f} deg from the {ref_from}")
+    if floor["normal_from"] == "points":
+        for name, v in ((ref_from, ref), ("body", body_up if sharp else None)):
+            if v is not None and geo.angle_deg(n, v) > UPRIGHT_MAX_DEG:
+                why.append(f"{geo.angle_deg(n, v):.1f} deg from the {name} vertical (more than {UPRIGHT_MAX_DEG:.0f})")
+    elif sharp and ang > 1e-9:
+        # contacts along a line: fit_floor turned the vertical to be orthogonal to the line, which
+        # a slope of the contacts (depth or scale drift) tilts; a sharp vertical needs no help
+        why.append(f"fitted to contacts along a line ({floor['degenerate']}), {ang:.1f} deg from the {ref_from}")
     if why:
         decision.update(rejected=True, reason="the fitted floor normal is " + "; ".join(why))
         if log:
