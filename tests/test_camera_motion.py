@@ -285,3 +285,54 @@ def test_camera_json_is_repeatable(tmp_path):
     assert recs[0]["cam2world"] == recs[1]["cam2world"]
     assert recs[0]["camera_motion"]["model"] == recs[1]["camera_motion"]["model"]
 
+
+
+# ----------------------------------------------------------------------------------------
+# A rendered tracking shot: SfM at the person's metric scale, an upright world
+# ----------------------------------------------------------------------------------------
+
+def test_rendered_tracking_shot_gets_sfm_at_the_metric_scale(tmp_path):
+    pytest.importorskip("pycolmap")
+    from pathlib import Path
+
+    from scenemi import render
+    from scenemi.retarget import import_motion
+
+    w, h, T = 320, 180, 60
+    m = import_motion(str(Path(__file__).parent / "fixtures" / "mocap" / "bandai_walk_angry_143.bvh")).slice(0, T)
+    d = m.joints[-1, 0, :2] - m.joints[0, 0, :2]
+    m = render.place_motion(m, -float(np.degrees(np.arctan2(d[1], d[0]))))       # walking along +x
+    m = render.place_motion(m, 0.0, (-float(m.joints[0, 0, 0]), -float(m.joints[:, 0, 1].mean())))
+    c2w = render.tracking_path(m.joints[:, 0], side_m=4.0, height_m=1.4, target_height_m=0.9)
+    K = render.intrinsics(w, h, 60.0)
+    frames = render.render_clip(m, c2w, K, w, h, ss=1, room=render.Room(wall_y=3.0, texture="checker+noise"))
+    vj = write_frames(tmp_path / "frames", [f[:, :, ::-1].copy() for f in frames])
+    intr = tmp_path / "camera" / "intrinsics.json"
+    calibrate.run_intrinsics(vj, intr, {"intrinsics": {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}})
+    w2c = np.linalg.inv(c2w)
+    Jc = np.einsum("tij,tkj->tki", w2c[:, :3, :3], m.joints) + w2c[:, None, :3, 3]
+    Jc += np.random.default_rng(0).normal(0, 0.01, Jc.shape)                      # pose noise, 1 cm
+    masks = tmp_path / "segment" / "person"
+    masks.mkdir(parents=True)
+    for i in range(T):  # the person's box, from the projected joints
+        uv = Jc[i] @ K.T
+        uv = uv[:, :2] / uv[:, 2:]
+        x0, y0 = np.floor(uv.min(0) - 15).astype(int)
+        x1, y1 = np.ceil(uv.max(0) + 15).astype(int)
+        mk = np.zeros((h, w), np.uint8)
+        mk[max(y0, 0):y1, max(x0, 0):x1] = 255
+        cv2.imwrite(str(masks / f"{i:06d}.png"), mk)
+    lm = tmp_path / "hmr" / "landmarks.npz"
+    lm.parent.mkdir(parents=True)
+    np.savez(lm, joints_cam=Jc, valid=np.ones(T, bool), frame_times=np.arange(T) / 30.0)
+    rec = calibrate.run(vj, tmp_path / "segment", lm, intr, tmp_path / "camera" / "camera.json",
+                        tmp_path / "camera" / "floor_fit.png", {})
+    assert rec["method"]["motion"] == "sfm", rec["camera_motion"]["reason"]
+    assert rec["gravity"]["upright"]["reference"] == "sfm_floor"
+    assert rec["camera_height"] == pytest.approx(1.4, abs=0.1)
+    M = np.asarray(rec["cam2world"])
+    travel = np.linalg.norm(np.diff(M[:, :3, 3], axis=0), axis=1).sum()
+    true_travel = np.linalg.norm(np.diff(c2w[:, :3, 3], axis=0), axis=1).sum()
+    assert travel == pytest.approx(true_travel, rel=0.1)                          # metric scale
+    assert rec["checks"]["head_above_toes_frac"] == 1.0
+    assert rec["camera_motion"]["checks"]["speed_ratio"] == pytest.approx(1.0, abs=0.3)
