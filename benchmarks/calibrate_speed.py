@@ -44,8 +44,9 @@ def make_clip(src: Path, dst: Path, size: str, frames: int) -> None:
     if n == 0:
         raise SystemExit(f"{src}: no frames")
     vf = f"scale={w}:{h}:flags=lanczos"
-    if n < frames:  # n frames -> `frames`: interpolate at 30*frames/n fps, then stamp them at 30 fps
-        vf = f"minterpolate=fps={30.0 * frames / n:.6f}:mi_mode=mci,setpts=N/30/TB," + vf
+    if n < frames:  # n frames -> `frames`: interpolate a little faster than 30*frames/n fps (the last
+        # interval yields fewer frames), keep the first `frames`, stamp them at 30 fps
+        vf = f"minterpolate=fps={30.0 * (frames + 4) / n:.6f}:mi_mode=mci,setpts=N/30/TB," + vf
     subprocess.run(["ffmpeg", "-y", "-loglevel", "error", "-i", str(src), "-vf", vf, "-frames:v", str(frames),
                     "-r", "30", "-c:v", "libx264", "-crf", "18", "-pix_fmt", "yuv420p", "-threads", "2", str(dst)],
                    check=True)
