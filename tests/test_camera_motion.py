@@ -336,3 +336,28 @@ def test_rendered_tracking_shot_gets_sfm_at_the_metric_scale(tmp_path):
     assert travel == pytest.approx(true_travel, rel=0.1)                          # metric scale
     assert rec["checks"]["head_above_toes_frac"] == 1.0
     assert rec["camera_motion"]["checks"]["speed_ratio"] == pytest.approx(1.0, abs=0.3)
+
+
+def test_body_speed_of_a_runner_leaves_out_the_flight_phases():
+    T, speed = 90, 3.5
+    P, stance = _running_feet(T=T, speed=speed)
+    t = np.arange(T) / 30.0
+    J = np.zeros((T, 22, 3))
+    J[:, JOINT_INDEX["pelvis"]] = np.stack([speed * t, np.zeros(T), np.full(T, 0.95)], 1)
+    for s, name in enumerate(("l_ankle", "r_ankle")):
+        # a standing foot stays where it landed; a lifted one swings ahead of the pelvis
+        foot = P[:, s].copy()
+        for i in range(1, T):
+            if stance[i, s] and stance[i - 1, s]:
+                foot[i, 0] = foot[i - 1, 0]
+        J[:, JOINT_INDEX[name]] = foot + [0, 0.1 * (1 - 2 * s), 0.075]
+    v = world.body_speed(J, np.ones(T, bool), np.array([0, 0, 1.0]), 30.0)
+    assert v["median_mps"] == pytest.approx(speed, rel=0.1)
+
+
+def test_track_rotations_drift_over_a_long_pan_with_many_keyframes():
+    frames, Q = rotating_clip(T=120, pan_deg=60.0, shake_deg=0.5)   # 60 deg: the view is renewed
+    Re, st = motion.track_rotations(frames, None, K)
+    err = _angle(np.transpose(Re, (0, 2, 1)) @ Q)
+    assert len(st["keyframes"]) >= 2                                 # chained across a keyframe change
+    assert err[-1] < 0.3 and np.median(err) < 0.2

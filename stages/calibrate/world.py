@@ -255,6 +255,8 @@ def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndar
 def body_speed(joints: np.ndarray, valid: np.ndarray, up: np.ndarray, fps: float) -> dict:
     """The body's own horizontal speed, independent of the camera's translation: the pelvis
     relative to the lower (standing) ankle, whose world position is still while it stands.
+    Only frames whose lower ankle is within ``STEP_BAND_M`` of its lowest over
+    +-``STEP_WINDOW_S`` count (a runner's flight phases have no standing foot).
     ``joints`` in a frame that does not rotate with the camera (its translation does not matter).
     Returns ``{"median_mps", "p95_mps", "per_frame" (T,)}``."""
     J = np.asarray(joints, dtype=np.float64)
@@ -265,9 +267,13 @@ def body_speed(joints: np.ndarray, valid: np.ndarray, up: np.ndarray, fps: float
     rel = J[:, pel] - J[np.arange(T), stand]
     rel = rel - (rel @ up)[:, None] * up
     v = np.full(T, np.nan)
-    ok = np.asarray(valid, bool)
+    ok = np.asarray(valid, bool) & np.isfinite(J[:, [la, ra, pel]]).all((1, 2))
+    h = J[np.arange(T), stand] @ up
+    w_step = max(1, int(round(STEP_WINDOW_S * fps)))
+    low = np.array([np.min(np.where(ok, h, np.inf)[max(0, t - w_step): t + w_step + 1]) for t in range(T)])
+    on_floor = ok & (h <= low + STEP_BAND_M)
     i = np.arange(1, T - 1)
-    same = ok[i - 1] & ok[i] & ok[i + 1] & (stand[i - 1] == stand[i + 1])
+    same = ok[i - 1] & on_floor[i] & ok[i + 1] & (stand[i - 1] == stand[i + 1])
     v[i[same]] = np.linalg.norm(rel[i[same] + 1] - rel[i[same] - 1], axis=1) * fps / 2
     w = max(1, int(round(BODY_SPEED_SMOOTH_S * fps)))
     sm = np.full(T, np.nan)
