@@ -331,8 +331,6 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
     tracked = cm.pop("_tracked_rot", None)
     write_json(out_json, record)
     extra = {"static": "static camera", "sfm": "moving camera (SfM)", "rotation": "rotating camera"}[model]
-    if floor["normal_from"] != "points":
-        extra += f"; normal from {floor['normal_from']}"
     plot_floor(plot_png, contacts, floor, cam2world if model == "static" else cam2world[0],
                None if model == "static" else cam2world, title_extra=extra)
     if motion_png is not None:
