@@ -113,6 +113,7 @@ def test_pure_rotation_clip_completes_with_the_rotation_model(tmp_path):
     img = cv2.imread(str(png))
     assert img is not None and img.shape[1] > 1000 and img.std() > 5
     assert "structure from motion not used" in rec["camera_motion"]["reason"]
+    assert rec["camera_motion"]["rotation"]["parallax"] is False
     M = np.asarray(json.loads(out.read_text())["cam2world"])
     assert M.shape == (len(frames), 4, 4)
     # every frame's rotation relative to frame 0 within a fraction of a degree of the truth
@@ -291,8 +292,9 @@ def test_camera_json_is_repeatable(tmp_path):
 # A rendered tracking shot: SfM at the person's metric scale, an upright world
 # ----------------------------------------------------------------------------------------
 
-def test_rendered_tracking_shot_gets_sfm_at_the_metric_scale(tmp_path):
-    pytest.importorskip("pycolmap")
+def _tracking_shot_inputs(tmp_path):
+    """A rendered tracking shot (320x180, 60 frames of a brisk walk, the camera 4 m to the side,
+    1.4 m high) with its stage inputs; the landmarks are the true joints plus 1 cm of noise."""
     from pathlib import Path
 
     from scenemi import render
@@ -325,9 +327,16 @@ def test_rendered_tracking_shot_gets_sfm_at_the_metric_scale(tmp_path):
     lm = tmp_path / "hmr" / "landmarks.npz"
     lm.parent.mkdir(parents=True)
     np.savez(lm, joints_cam=Jc, valid=np.ones(T, bool), frame_times=np.arange(T) / 30.0)
+    return vj, intr, lm, c2w
+
+
+def test_rendered_tracking_shot_gets_sfm_at_the_metric_scale(tmp_path):
+    pytest.importorskip("pycolmap")
+    vj, intr, lm, c2w = _tracking_shot_inputs(tmp_path)
     rec = calibrate.run(vj, tmp_path / "segment", lm, intr, tmp_path / "camera" / "camera.json",
                         tmp_path / "camera" / "floor_fit.png", {})
     assert rec["method"]["motion"] == "sfm", rec["camera_motion"]["reason"]
+    assert rec["camera_motion"]["rotation"]["parallax"] is True        # the tracker sees the travel
     assert rec["gravity"]["upright"]["reference"] == "sfm_floor"
     assert rec["camera_height"] == pytest.approx(1.4, abs=0.1)
     M = np.asarray(rec["cam2world"])
@@ -361,3 +370,12 @@ def test_track_rotations_drift_over_a_long_pan_with_many_keyframes():
     err = _angle(np.transpose(Re, (0, 2, 1)) @ Q)
     assert len(st["keyframes"]) >= 2                                 # chained across a keyframe change
     assert err[-1] < 0.3 and np.median(err) < 0.2
+
+
+def test_travelling_camera_without_sfm_falls_back_to_rotation_and_warns_of_parallax(tmp_path, monkeypatch):
+    import sys
+    monkeypatch.setitem(sys.modules, "pycolmap", None)
+    vj, intr, lm, _ = _tracking_shot_inputs(tmp_path)
+    rec = calibrate.run(vj, tmp_path / "segment", lm, intr, tmp_path / "c.json", tmp_path / "c.png", {})
+    assert rec["method"]["motion"] == "rotation"
+    assert rec["camera_motion"]["rotation"]["parallax"] is True and "parallax" in rec["camera_motion"]["reason"]

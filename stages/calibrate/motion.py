@@ -166,6 +166,9 @@ ROT_MIN_INLIERS = 15
 #: size) and the median inlier fraction above ``ROT_PURE_MIN_INLIER_FRAC``.
 ROT_PURE_MAX_PX = 0.5
 ROT_PURE_MIN_INLIER_FRAC = 0.9
+#: Below this median inlier fraction the background shows parallax: the camera also translates
+#: (0.67-0.70 on our tracking shots, 0.99-1.0 on the pan and handheld ones).
+ROT_PARALLAX_INLIER_FRAC = 0.85
 
 
 def _kabsch_batch(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -324,6 +327,7 @@ def track_rotations(frames, masks, K: np.ndarray, log: logging.Logger | None = N
              "median_inliers": float(np.median(n_inl[1:])) if T > 1 else None,
              "median_residual_all_px": float(np.nanmedian(resid_all)) if np.isfinite(resid_all).any() else None,
              "median_inlier_frac": float(np.nanmedian(inl_frac)) if np.isfinite(inl_frac).any() else None,
+             "parallax": bool(np.isfinite(inl_frac).any() and np.nanmedian(inl_frac) < ROT_PARALLAX_INLIER_FRAC),
              "pure_rotation": bool(np.isfinite(resid_all).any() and np.nanmedian(resid_all) < ROT_PURE_MAX_PX
                                    and np.nanmedian(inl_frac) >= ROT_PURE_MIN_INLIER_FRAC),
              "max_angle_deg": float(ang.max()), "analysis_scale": scale,

@@ -164,6 +164,13 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
         info.update(model="rotation", reason=f"structure from motion not used: {why}")
         log.warning("structure from motion not used (%s): the camera is modelled as rotating only "
                     "(pan, tilt, shake; no translation)", why)
+        if rstats["parallax"]:
+            info["reason"] += ("; the background shows parallax (the camera also travels), which a rotation "
+                               "cannot represent: the world path will be bent and short")
+            log.warning("the background shows parallax (median inlier fraction %.2f of the rotation fit): the "
+                        "camera also travels, and the rotation-only world path will be bent and short. More "
+                        "background texture in view, or fewer people in it, lets structure from motion work",
+                        rstats["median_inlier_frac"])
         return _rotation_only(R_rot), info
     info.update(model="static", reason=f"the camera moves, but structure from motion failed ({why}) and "
                                        f"its rotation was tracked on only {rstats['n_measured']} of {T} frames")
