@@ -78,11 +78,11 @@ def plot_camera_motion(path, cam2world: np.ndarray, root_world: np.ndarray, vali
     """The camera's motion at a glance (``camera/camera_motion.png``): a top view of the camera
     path and the person's root path in the world, the camera's rotation from frame 0 (yaw,
     pitch, roll about the world axes; the rotation tracker's beside it when SfM won), and the
-    speeds: camera, person (root, smoothed 0.5 s) and the person's legs (camera-independent)."""
+    speeds: camera, person (root, smoothed 0.5 s) and the person's legs (camera-independent).
+    Angles in the world: pan about the vertical from frame 0, tilt of the optical axis, roll."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from scipy.spatial.transform import Rotation
 
     M = np.asarray(cam2world, dtype=np.float64)
     T = len(root_world)
@@ -108,17 +108,24 @@ def plot_camera_motion(path, cam2world: np.ndarray, root_world: np.ndarray, vali
     a.grid(alpha=0.3)
     a.legend(fontsize=8)
     b = ax[1]
-    rel = np.einsum("ji,tjk->tik", M[0, :3, :3], M[:, :3, :3])          # cam_t -> cam_0
-    # as angles about the first camera's axes: pan (about its y), tilt (x), roll (z)
-    e = Rotation.from_matrix(rel).as_euler("yxz", degrees=True)
+
+    def angles(Rw):
+        """pan (about the world vertical, from frame 0), tilt (the optical axis' elevation), roll
+        (the camera x axis' elevation), degrees; Rw (T, 3, 3) camera -> world."""
+        f, x = Rw[:, :, 2], Rw[:, :, 0]
+        yaw = np.degrees(np.unwrap(np.arctan2(f[:, 1], f[:, 0])))
+        return (yaw - yaw[0], np.degrees(np.arcsin(np.clip(f[:, 2], -1, 1))),
+                np.degrees(np.arcsin(np.clip(x[:, 2], -1, 1))))
+
+    est = angles(M[:, :3, :3])
+    trk = None if tracked_rot is None else angles(np.einsum("ij,tjk->tik", M[0, :3, :3], np.asarray(tracked_rot)))
     for k, (name, c) in enumerate((("pan", "tab:blue"), ("tilt", "tab:green"), ("roll", "tab:red"))):
-        b.plot(t, e[:, k], c=c, lw=1.5, label=name)
-        if tracked_rot is not None:
-            et = Rotation.from_matrix(np.asarray(tracked_rot)).as_euler("yxz", degrees=True)
-            b.plot(t, et[:, k], "--", c=c, lw=1, alpha=0.7, label=f"{name} (tracker)" if k == 0 else None)
+        b.plot(t, est[k], c=c, lw=1.5, label=name)
+        if trk is not None:
+            b.plot(t, trk[k], "--", c=c, lw=1, alpha=0.7, label=f"{name} (tracker)")
     b.set_xlabel("time (s)")
-    b.set_ylabel("degrees from frame 0")
-    b.set_title("camera rotation")
+    b.set_ylabel("degrees")
+    b.set_title("camera: pan from frame 0, tilt and roll to the floor")
     b.grid(alpha=0.3)
     b.legend(fontsize=8)
     c = ax[2]
