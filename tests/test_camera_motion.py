@@ -379,3 +379,21 @@ def test_travelling_camera_without_sfm_falls_back_to_rotation_and_warns_of_paral
     rec = calibrate.run(vj, tmp_path / "segment", lm, intr, tmp_path / "c.json", tmp_path / "c.png", {})
     assert rec["method"]["motion"] == "rotation"
     assert rec["camera_motion"]["rotation"]["parallax"] is True and "parallax" in rec["camera_motion"]["reason"]
+
+
+def test_sfm_without_a_floor_in_the_cloud_takes_the_scale_from_the_depth_at_the_feet(tmp_path, monkeypatch):
+    pytest.importorskip("pycolmap")
+
+    def no_floor(*a, **k):
+        raise sfm.SfmRejected("no plane level with the body's vertical")
+
+    monkeypatch.setattr(stage, "sfm_floor_plane", no_floor)
+    vj, intr, lm, c2w = _tracking_shot_inputs(tmp_path)
+    rec = calibrate.run(vj, tmp_path / "segment", lm, intr, tmp_path / "c.json", tmp_path / "c.png", {})
+    assert rec["method"]["motion"] == "sfm", rec["camera_motion"]["reason"]
+    assert rec["camera_motion"]["sfm"]["method"] == "depth_near_feet"
+    assert rec["gravity"]["upright"]["reference"] != "sfm_floor"
+    M = np.asarray(rec["cam2world"])
+    travel = np.linalg.norm(np.diff(M[:, :3, 3], axis=0), axis=1).sum()
+    # the secondary scale is coarser (+18% here) than the floor's, still far better than no travel
+    assert travel == pytest.approx(np.linalg.norm(np.diff(c2w[:, :3, 3], axis=0), axis=1).sum(), rel=0.25)

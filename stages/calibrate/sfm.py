@@ -205,8 +205,10 @@ def _cam0_from_cam(sfm: dict, scale: float) -> np.ndarray:
 
 
 def sfm_metric_scale(sfm: dict, contacts: dict, K: np.ndarray, width: int) -> tuple[float, dict]:
-    """Metres per SfM unit: at each foot contact (metric, in its camera's frame), the ratio of
-    its depth to the median SfM depth of the points seen near its image position."""
+    """Metres per SfM unit, the secondary way (when the cloud has no floor plane): at each foot
+    contact (metric, in its camera's frame), the ratio of its depth to the median SfM depth of
+    the points seen near its image position. Raises SfmRejected with fewer than 3 ratios or
+    when they spread beyond ``SFM_SCALE_MAX_SPREAD`` (p90 / p10)."""
     ratios = []
     used_radius = None
     for rad in SFM_SCALE_RADII:
@@ -232,12 +234,18 @@ def sfm_metric_scale(sfm: dict, contacts: dict, K: np.ndarray, width: int) -> tu
         if len(ratios) >= 3:
             used_radius = rad
             break
-    if len(ratios) < 1:
-        raise InputError(None, "structure from motion: no reconstructed points near the feet, the "
-                               "metric scale cannot be fixed")
+    if len(ratios) < 3:
+        raise SfmRejected(f"{len(ratios)} reconstructed points near the feet (need 3): the metric scale "
+                          "cannot be fixed")
     s = float(np.median(ratios))
-    return s, {"scale_m_per_unit": s, "n_ratios": len(ratios), "radius_frac": used_radius,
-               "ratio_iqr": [float(np.percentile(ratios, 25)), float(np.percentile(ratios, 75))]}
+    p10, p90 = np.percentile(ratios, [10, 90])
+    spread = float(p90 / p10) if p10 > 0 else float("inf")
+    info = {"scale_m_per_unit": s, "method": "depth_near_feet", "n_ratios": len(ratios), "radius_frac": used_radius,
+            "ratio_p10_p90": [float(p10), float(p90)], "spread": spread}
+    if not np.isfinite(spread) or spread > SFM_SCALE_MAX_SPREAD:
+        raise SfmRejected(f"the metric scales at the feet spread by a factor {spread:.2f} (p90/p10, more than "
+                          f"{SFM_SCALE_MAX_SPREAD}): the reconstruction is not consistent with the person")
+    return s, info
 
 
 class SfmRejected(Exception):

@@ -34,12 +34,13 @@ from scenemi.io.atomic import write_json
 from scenemi.skeleton import JOINT_INDEX
 
 from .. import geometry as geo
+from ..geometry import select_contact_points
 from .intrinsics import PRODUCER, read_intrinsics
 from .inputs import _frame_paths, _load_gray, _mask_paths
 from .motion import decide_static, track_rotations
 from .plots import plot_camera_motion, plot_floor
 from .sfm import (SFM_MIN_REGISTERED_FRAC, SfmRejected, _cam0_from_cam, sfm_floor_plane, sfm_floor_scale,
-                  sfm_poses)
+                  sfm_metric_scale, sfm_poses)
 from .world import (CONTACT_HEIGHTS, VP_BODY_MAX_DEG, VP_CHECK_WARN_DEG, body_speed, body_up_hint, choose_contacts, foot_points,
                     read_landmarks, upright_floor, world_checks)
 
@@ -109,7 +110,7 @@ def check_sfm_path(M: np.ndarray, joints: np.ndarray, valid: np.ndarray, fps: fl
     return info
 
 
-def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
+def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, groups, heights, valid, fps,
                   log: logging.Logger, vp_dir=None, vp_frame: int | None = None) -> tuple[np.ndarray, dict]:
     """The moving camera's model: ``sfm`` when it stands, else ``rotation``, else ``static``.
 
@@ -147,12 +148,22 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps,
             vp_w = vp_w * np.sign(vp_w @ up_w)
             if geo.angle_deg(vp_w, up_w) <= VP_BODY_MAX_DEG:
                 up_w = vp_w
-        plane = sfm_floor_plane(sfm, up_w)
-        scale, sinfo = sfm_floor_scale(sfm, P, heights, valid, plane)
+        try:
+            plane = sfm_floor_plane(sfm, up_w)
+        except SfmRejected as e:  # no floor in the cloud: the depth of the points at the feet
+            log.info("structure from motion: %s; the metric scale from the depth at the feet instead", e)
+            plane = None
+            info["sfm"]["floor"] = str(e)
+            lowest = select_contact_points(P, valid, fps, groups, heights=heights,
+                                           up=body_up_hint(J, valid), max_speed=np.inf)
+            scale, sinfo = sfm_metric_scale(sfm, lowest, K, W)
+        else:
+            scale, sinfo = sfm_floor_scale(sfm, P, heights, valid, plane)
         info["sfm"].update(sinfo)
         M = _cam0_from_cam(sfm, scale)
         info["checks"] = check_sfm_path(M, J, valid, fps)
-        info["floor_normal_cam0"] = (sfm["R"][0] @ plane["normal"]).tolist()
+        if plane is not None:
+            info["floor_normal_cam0"] = (sfm["R"][0] @ plane["normal"]).tolist()
         info.update(model="sfm", reason=f"structure from motion registered {n_reg} of {sfm['n_images']} "
                                         f"frames; metric scale {scale:.4g} m/unit from the person's floor")
         log.info("camera model: sfm (%s)", info["reason"])
@@ -246,7 +257,7 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
         if len(frame_paths) != T:
             raise InputError(landmarks_npz, f"{T} landmark frames but {len(frame_paths)} frames: "
                                             "the moving-camera path needs one landmark row per frame")
-        cam0_from_cam, cm = camera_motion(frame_paths, mask_paths, K, W, H, lm, P, heights, valid, fps, log,
+        cam0_from_cam, cm = camera_motion(frame_paths, mask_paths, K, W, H, lm, P, groups, heights, valid, fps, log,
                                           vp_dir=vp_dir, vp_frame=mid)
     model = cm["model"]
     pts_frame = _apply(cam0_from_cam, P)
