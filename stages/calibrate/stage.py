@@ -164,8 +164,9 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, groups, heights, vali
         info["checks"] = check_sfm_path(M, J, valid, fps)
         if plane is not None:
             info["floor_normal_cam0"] = (sfm["R"][0] @ plane["normal"]).tolist()
+        how = {"floor_plane": "the person's floor", "depth_near_feet": "the depth at the person's feet"}
         info.update(model="sfm", reason=f"structure from motion registered {n_reg} of {sfm['n_images']} "
-                                        f"frames; metric scale {scale:.4g} m/unit from the person's floor")
+                                        f"frames; metric scale {scale:.4g} m/unit from {how[sinfo['method']]}")
         log.info("camera model: sfm (%s)", info["reason"])
         return M, info
     except (InputError, SfmRejected) as e:
