@@ -19,14 +19,14 @@ Two entry points (two workflow jobs):
 Intrinsics given in source pixels are scaled to the extracted frames (``video.json`` width,
 height vs source_width, source_height), pixel centres kept: ``c' = (c + 0.5) * s - 0.5``.
 
-:func:`run` -> ``camera/camera.json`` + ``camera/floor_fit.png``: static or moving camera
-(:func:`decide_static`, or ``cfg["static_camera"]``), the floor plane fitted to the person's
-foot contacts (:func:`stages.geometry.fit_floor`; the person's mean body vertical is the up
-hint for degenerate contacts), the world frame from it (z up, floor z = 0, origin under the
-camera, y = the camera's forward on the floor), a cross-check of the floor normal against the
-vertical vanishing direction of the frame, and for a moving camera per-frame poses from
-pycolmap structure-from-motion (person masked out, intrinsics fixed) at the metric scale given
-by the person.
+:func:`run` -> ``camera/camera.json``, ``camera/floor_fit.png``, ``camera/camera_motion.png``:
+the camera-motion model that stands (``static``; ``sfm``: pycolmap structure from motion, person
+masked out, intrinsics fixed, at the metric scale given by the person and checked against the
+person's own speed; ``rotation``: the rotation from background tracks; see :mod:`.stage`), the
+floor through the person's foot contacts made upright (:func:`.world.upright_floor`: the SfM
+floor, the vertical vanishing direction or the body's vertical as reference), the world frame
+from it (z up, floor z = 0, origin under the first camera, y = its forward on the floor), and
+the world's checks (camera height, head above the toes).
 """
 # One file a job (the workflow's rules call run_intrinsics and run, as before):
 #   inputs.py      reading records, frames and masks
