@@ -22,9 +22,6 @@ VP_CHECK_WARN_DEG = 10.0
 #: Body-vertical (pelvis -> neck) directions farther than this (degrees) from their mean are
 #: not upright (bending, lying) and are left out of the up hint.
 UP_HINT_MAX_DEV_DEG = 30.0
-#: The vertical vanishing direction serves as the up hint (it is sharper than the body's
-#: vertical) when the two agree within this angle (degrees).
-UP_HINT_VP_MAX_DEG = 15.0
 
 _JOINTS_KEY, _VALID_KEY = "joints_cam", "valid"
 
