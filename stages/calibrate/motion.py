@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 
+from .. import geometry as geo
 from .inputs import _load_gray
 
 #: Static-camera test (:func:`decide_static`), displacements in pixels of the frame scaled to
@@ -28,6 +29,27 @@ STATIC_MIN_TRACKS = 20
 STATIC_MASK_DILATE_PX = 15
 
 
+#: Pyramidal Lucas-Kanade settings of every background track (the static test, the rotation tracker).
+_LK = dict(winSize=(21, 21), maxLevel=4, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
+
+
+def _track_fb(a: np.ndarray, b: np.ndarray, pts: np.ndarray, fb_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Corners ``pts`` of image a tracked into b, and which survive: found both ways with a
+    forward-backward error below ``fb_max`` (px)."""
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, **_LK)
+    p0, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **_LK)
+    fb = np.linalg.norm((p0 - pts).reshape(-1, 2), axis=1)
+    return p1, (st1.ravel() == 1) & (st0.ravel() == 1) & (fb < fb_max)
+
+
+def _background(person: np.ndarray, scale: float) -> np.ndarray:
+    """The tracking mask (255 = background) of a person mask (bool), the person dilated by
+    ``STATIC_MASK_DILATE_PX`` (of the full-size frame) so their edges stay out too."""
+    k = 2 * max(1, int(round(STATIC_MASK_DILATE_PX * scale))) + 1
+    m = cv2.dilate(person.astype(np.uint8), np.ones((k, k), np.uint8))
+    return np.where(m > 0, 0, 255).astype(np.uint8)
+
+
 def _prep(item, scale: float, size) -> np.ndarray | None:
     img = _load_gray(item)
     if img is None:
@@ -44,12 +66,7 @@ def _track(a: np.ndarray, b: np.ndarray, bg: np.ndarray | None) -> tuple[float |
     pts = cv2.goodFeaturesToTrack(a, STATIC_MAX_CORNERS, 0.01, 8, mask=bg, blockSize=7)
     if pts is None or len(pts) < STATIC_MIN_TRACKS:
         return None, 0 if pts is None else len(pts)
-    lk = dict(winSize=(21, 21), maxLevel=4,
-              criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
-    p1, st1, _ = cv2.calcOpticalFlowPyrLK(a, b, pts, None, **lk)
-    p0, st0, _ = cv2.calcOpticalFlowPyrLK(b, a, p1, None, **lk)
-    fb = np.linalg.norm((p0 - pts).reshape(-1, 2), axis=1)
-    good = (st1.ravel() == 1) & (st0.ravel() == 1) & (fb < STATIC_FB_MAX_PX)
+    p1, good = _track_fb(a, b, pts, STATIC_FB_MAX_PX)
     if good.sum() < STATIC_MIN_TRACKS:
         return None, int(good.sum())
     disp = np.linalg.norm((p1 - pts).reshape(-1, 2)[good], axis=1)
@@ -103,10 +120,7 @@ def decide_static(frames, masks=None, log: logging.Logger | None = None) -> tupl
                 ms.append(mcache[i] > 127)
         if not ms:
             return None
-        m = np.any(ms, axis=0).astype(np.uint8)
-        k = 2 * max(1, int(round(STATIC_MASK_DILATE_PX * scale))) + 1
-        m = cv2.dilate(m, np.ones((k, k), np.uint8))
-        return np.where(m > 0, 0, 255).astype(np.uint8)
+        return _background(np.any(ms, axis=0), scale)
 
     starts = sorted({int(round(x)) for x in np.linspace(0, n - 2, min(STATIC_N_PAIRS, n - 1))})
     per = []
@@ -235,26 +249,18 @@ def track_rotations(frames, masks, K: np.ndarray, log: logging.Logger | None = N
     first = _load_gray(frames[0])
     size = first.shape[::-1]
     scale = min(1.0, ROT_ANALYSIS_SIDE / max(size))
-    Ks = K.astype(np.float64).copy()
-    if scale != 1.0:
-        Ks[:2] *= scale
-        Ks[0, 2] = (K[0, 2] + 0.5) * scale - 0.5
-        Ks[1, 2] = (K[1, 2] + 0.5) * scale - 0.5
+    Ks = geo.scale_intrinsics(K, (1.0, 1.0), (scale, scale))    # K of the analysis-size frames
     Kinv = np.linalg.inv(Ks)
     f = float(Ks[0, 0])
     inlier_rad = ROT_INLIER_PX / f
-    k = 2 * max(1, int(round(STATIC_MASK_DILATE_PX * scale))) + 1
 
     def load(i):
         img = _prep(frames[i], scale, size)
         bg = None
         if masks is not None and masks[i] is not None:
-            m = _prep(masks[i], scale, size)
-            m = cv2.dilate((m > 127).astype(np.uint8), np.ones((k, k), np.uint8))
-            bg = np.where(m > 0, 0, 255).astype(np.uint8)
+            bg = _background(_prep(masks[i], scale, size) > 127, scale)
         return img, bg
 
-    lk = dict(winSize=(21, 21), maxLevel=4, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01))
     R_abs = np.full((T, 3, 3), np.nan)
     R_abs[0] = np.eye(3)
     measured = np.zeros(T, bool)
@@ -279,10 +285,7 @@ def track_rotations(frames, masks, K: np.ndarray, log: logging.Logger | None = N
         img, bg = load(t)
         R_t, inl = None, np.zeros(0, bool)
         if len(cur_pts) >= 2:
-            p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, img, cur_pts, None, **lk)
-            p0, st0, _ = cv2.calcOpticalFlowPyrLK(img, prev, p1, None, **lk)
-            fb = np.linalg.norm((p0 - cur_pts).reshape(-1, 2), axis=1)
-            good = (st1.ravel() == 1) & (st0.ravel() == 1) & (fb < ROT_FB_MAX_PX)
+            p1, good = _track_fb(prev, img, cur_pts, ROT_FB_MAX_PX)
             if bg is not None:  # a corner that walked onto the person is dropped
                 xy = np.round(p1.reshape(-1, 2)).astype(int)
                 inside = (xy[:, 0] >= 0) & (xy[:, 1] >= 0) & (xy[:, 0] < bg.shape[1]) & (xy[:, 1] < bg.shape[0])
@@ -290,12 +293,11 @@ def track_rotations(frames, masks, K: np.ndarray, log: logging.Logger | None = N
                 good[inside] &= bg[xy[inside, 1], xy[inside, 0]] > 0
             key_pts, cur_pts = key_pts[good], p1[good]
             if len(cur_pts) >= ROT_MIN_INLIERS:
-                Rk, inl = rotation_from_bearings(_bearings(key_pts, Kinv), _bearings(cur_pts, Kinv),
-                                                 inlier_rad, seed=t)
+                b_key, obs = _bearings(key_pts, Kinv), _bearings(cur_pts, Kinv)
+                Rk, inl = rotation_from_bearings(b_key, obs, inlier_rad, seed=t)
                 if Rk is not None and inl.sum() >= ROT_MIN_INLIERS:
                     R_t = key_R @ Rk.T
-                    pred = _bearings(key_pts, Kinv) @ Rk.T
-                    obs = _bearings(cur_pts, Kinv)
+                    pred = b_key @ Rk.T
                     err = np.linalg.norm(pred[:, :2] / pred[:, 2:3] - obs[:, :2] / obs[:, 2:3], axis=1) * f
                     resid[t] = float(np.median(err[inl]))
                     resid_all[t] = float(np.median(err))      # parallax shows here, not in the inliers
