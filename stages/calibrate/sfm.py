@@ -13,6 +13,7 @@ import numpy as np
 
 from scenemi.errors import InputError
 
+from .. import geometry as geo
 from .inputs import _load_gray
 
 #: Structure from motion (moving camera): at most this many frames (evenly strided) go into
@@ -29,9 +30,8 @@ SFM_MAX_IMAGE_SIZE = 1024
 #: camera.json: with two extraction threads the images enter the database in a varying order
 #: (other image ids, another reconstruction: measured on the test clip), and COLMAP's threaded
 #: matching and bundle adjustment are not repeatable either.
-SFM_MAPPER_THREADS = 1
-SFM_SEED = 0
 SFM_THREADS = 1
+SFM_SEED = 0
 #: SfM is used only when it registers at least this fraction of the frames given to it.
 SFM_MIN_REGISTERED_FRAC = 0.6
 #: The floor in the SfM cloud: planes whose normal is within this angle (deg) of the body's
@@ -134,7 +134,7 @@ def sfm_poses(frame_paths: list[Path], mask_paths, K: np.ndarray, width: int, he
         pycolmap.match_sequential(db, matching_options=match, pairing_options=pairing,
                                   device=pycolmap.Device.cpu)
         opts = pycolmap.IncrementalPipelineOptions()
-        opts.num_threads = SFM_MAPPER_THREADS
+        opts.num_threads = SFM_THREADS
         opts.random_seed = SFM_SEED
         opts.ba_refine_focal_length = False
         opts.ba_refine_principal_point = False
@@ -237,24 +237,25 @@ def sfm_metric_scale(sfm: dict, contacts: dict, K: np.ndarray, width: int) -> tu
     if len(ratios) < 3:
         raise SfmRejected(f"{len(ratios)} reconstructed points near the feet (need 3): the metric scale "
                           "cannot be fixed")
+    p10, p90, spread = _check_spread(np.asarray(ratios), "the metric scales at the feet")
     s = float(np.median(ratios))
-    p10, p90 = np.percentile(ratios, [10, 90])
-    spread = float(p90 / p10) if p10 > 0 else float("inf")
-    info = {"scale_m_per_unit": s, "method": "depth_near_feet", "n_ratios": len(ratios), "radius_frac": used_radius,
-            "ratio_p10_p90": [float(p10), float(p90)], "spread": spread}
-    if not np.isfinite(spread) or spread > SFM_SCALE_MAX_SPREAD:
-        raise SfmRejected(f"the metric scales at the feet spread by a factor {spread:.2f} (p90/p10, more than "
-                          f"{SFM_SCALE_MAX_SPREAD}): the reconstruction is not consistent with the person")
-    return s, info
+    return s, {"scale_m_per_unit": s, "method": "depth_near_feet", "n_ratios": len(ratios),
+               "radius_frac": used_radius, "ratio_p10_p90": [p10, p90], "spread": spread}
 
 
 class SfmRejected(Exception):
     """The reconstruction exists but cannot be trusted (the message says why)."""
 
 
-def _unit(v):
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+def _check_spread(ratios: np.ndarray, what: str) -> tuple[float, float, float]:
+    """(p10, p90, p90 / p10) of per-estimate metric scales; raises SfmRejected beyond
+    ``SFM_SCALE_MAX_SPREAD``: the reconstruction is not consistent with the person."""
+    p10, p90 = np.percentile(ratios, [10, 90])
+    spread = float(p90 / p10) if p10 > 0 else float("inf")
+    if not np.isfinite(spread) or spread > SFM_SCALE_MAX_SPREAD:
+        raise SfmRejected(f"{what} spread by a factor {spread:.2f} (p90/p10, more than "
+                          f"{SFM_SCALE_MAX_SPREAD}): the reconstruction is not consistent with the person")
+    return float(p10), float(p90), spread
 
 
 def sfm_floor_plane(sfm: dict, up_world: np.ndarray, seed: int = 0) -> dict:
@@ -265,7 +266,7 @@ def sfm_floor_plane(sfm: dict, up_world: np.ndarray, seed: int = 0) -> dict:
     X = np.asarray(sfm["points"], dtype=np.float64).reshape(-1, 3)
     if len(X) < SFM_FLOOR_MIN_POINTS:
         raise SfmRejected(f"{len(X)} reconstructed points: too few to find the floor in them")
-    up = _unit(up_world)
+    up = geo._unit(np.asarray(up_world, dtype=np.float64))
     C = np.asarray(sfm["C"], dtype=np.float64)
     tau = SFM_FLOOR_INLIER_FRAC * float(np.median(np.linalg.norm(X - C.mean(0), axis=1)))
     rng = np.random.default_rng(seed)
@@ -296,7 +297,7 @@ def sfm_floor_plane(sfm: dict, up_world: np.ndarray, seed: int = 0) -> dict:
         nb = nb * np.sign(nb @ up)
         db = float(-nb @ c)
     return {"normal": nb, "d": db, "n_inliers": int(inl.sum()), "inlier_dist": tau,
-            "angle_to_body_deg": float(np.degrees(np.arccos(np.clip(nb @ up, -1, 1))))}
+            "angle_to_body_deg": geo.angle_deg(nb, up)}
 
 
 def sfm_floor_scale(sfm: dict, foot_pts: np.ndarray, heights: np.ndarray, valid: np.ndarray,
@@ -326,12 +327,7 @@ def sfm_floor_scale(sfm: dict, foot_pts: np.ndarray, heights: np.ndarray, valid:
     # ratios are left out, the median of the rest is the scale
     stance = r >= np.percentile(r, 100 * SFM_SCALE_DROP_FRAC)
     s = float(np.median(r[stance]))
-    p10, p90 = np.percentile(r, [10, 90])
-    spread = float(p90 / p10) if p10 > 0 else float("inf")
-    info = {"scale_m_per_unit": s, "method": "floor_plane", "n_frames": int(ok.sum()),
-            "n_stance": int(stance.sum()), "ratio_p10_p90": [float(p10), float(p90)], "spread": spread,
-            "floor_points": plane["n_inliers"], "floor_angle_to_body_deg": plane["angle_to_body_deg"]}
-    if not np.isfinite(spread) or spread > SFM_SCALE_MAX_SPREAD:
-        raise SfmRejected(f"the per-frame metric scales spread by a factor {spread:.2f} (p90/p10, more "
-                          f"than {SFM_SCALE_MAX_SPREAD}): the reconstruction is not consistent with the person")
-    return s, info
+    p10, p90, spread = _check_spread(r, "the per-frame metric scales")
+    return s, {"scale_m_per_unit": s, "method": "floor_plane", "n_frames": int(ok.sum()),
+               "n_stance": int(stance.sum()), "ratio_p10_p90": [p10, p90], "spread": spread,
+               "floor_points": plane["n_inliers"], "floor_angle_to_body_deg": plane["angle_to_body_deg"]}
