@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from scenemi.errors import InputError
+from scenemi.metrics import head_above_toes
 from scenemi.skeleton import ANKLE_HEIGHT, JOINT_INDEX, Skeleton
 
 from .. import geometry as geo
@@ -143,6 +144,16 @@ FLOOR_AREA_MIN_SPREAD_M = 0.5
 BODY_SPEED_SMOOTH_S = 0.3
 
 
+def near_step_minimum(h: np.ndarray, ok: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(T,) bool: the frames (among ``ok``) whose height ``h`` is within ``STEP_BAND_M`` of its
+    lowest over +-``STEP_WINDOW_S`` (times ``t``, seconds): a foot standing on the floor."""
+    out = np.zeros(len(h), bool)
+    for i in np.flatnonzero(ok):
+        win = ok & (np.abs(t - t[i]) <= STEP_WINDOW_S + 1e-9)
+        out[i] = h[i] <= h[win].min() + STEP_BAND_M
+    return out
+
+
 def step_contacts(P: np.ndarray, valid: np.ndarray, groups, heights: np.ndarray, up: np.ndarray,
                   fps: float, times=None) -> dict:
     """Contacts from the foot-height minima of each step (the format of
@@ -158,13 +169,10 @@ def step_contacts(P: np.ndarray, valid: np.ndarray, groups, heights: np.ndarray,
         h = np.where(np.isfinite(sole).all(-1), sole @ up, np.inf)      # (T, k)
         low = np.argmin(h, 1)
         hk = h[np.arange(T), low]
-        ok = valid & np.isfinite(hk)
-        for i in np.flatnonzero(ok):
-            win = ok & (np.abs(t - t[i]) <= STEP_WINDOW_S + 1e-9)
-            if hk[i] <= hk[win].min() + STEP_BAND_M:
-                out_p.append(sole[i, low[i]])
-                out_f.append(i)
-                out_k.append(k)
+        for i in np.flatnonzero(near_step_minimum(hk, valid & np.isfinite(hk), t)):
+            out_p.append(sole[i, low[i]])
+            out_f.append(i)
+            out_k.append(k)
     order = np.lexsort((np.asarray(out_k, int), np.asarray(out_f, int))) if out_f else np.zeros(0, int)
     return {"points": np.asarray(out_p, dtype=np.float64).reshape(-1, 3)[order],
             "frames": np.asarray(out_f, dtype=np.int64)[order],
@@ -265,10 +273,7 @@ def body_speed(joints: np.ndarray, valid: np.ndarray, up: np.ndarray, fps: float
     rel = rel - (rel @ up)[:, None] * up
     v = np.full(T, np.nan)
     ok = np.asarray(valid, bool) & np.isfinite(J[:, [la, ra, pel]]).all((1, 2))
-    h = J[np.arange(T), stand] @ up
-    w_step = max(1, int(round(STEP_WINDOW_S * fps)))
-    low = np.array([np.min(np.where(ok, h, np.inf)[max(0, t - w_step): t + w_step + 1]) for t in range(T)])
-    on_floor = ok & (h <= low + STEP_BAND_M)
+    on_floor = near_step_minimum(J[np.arange(T), stand] @ up, ok, np.arange(T) / float(fps))
     i = np.arange(1, T - 1)
     same = ok[i - 1] & on_floor[i] & ok[i + 1] & (stand[i - 1] == stand[i + 1])
     v[i[same]] = np.linalg.norm(rel[i[same] + 1] - rel[i[same] - 1], axis=1) * fps / 2
@@ -288,11 +293,9 @@ def world_checks(joints_w: np.ndarray, valid: np.ndarray, cam_height: float) -> 
     """Sanity of the world a clip got: camera height, the head's height, head above toes."""
     J = np.asarray(joints_w, dtype=np.float64)[np.asarray(valid, bool)]
     head = J[:, JOINT_INDEX["head"], 2]
-    toes = np.maximum(J[:, JOINT_INDEX["l_foot"], 2], J[:, JOINT_INDEX["r_foot"], 2])
-    above = head > toes
     soles = np.minimum(J[:, JOINT_INDEX["l_foot"], 2], J[:, JOINT_INDEX["r_foot"], 2])
     return {"camera_height_m": float(cam_height),
-            "head_above_toes_frac": float(above.mean()) if len(J) else None,
+            "head_above_toes_frac": head_above_toes(J) if len(J) else None,
             "head_height_p95_m": float(np.percentile(head, 95)) if len(J) else None,
             "head_over_sole_median_m": float(np.median(head - soles)) if len(J) else None,
             "lowest_toe_median_m": float(np.median(soles)) if len(J) else None}
