@@ -21,7 +21,7 @@ from .skeleton import ANKLE_JOINTS, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 __all__ = [
     "CONSTANTS", "foot_skating", "foot_skating_prox", "accel", "jerk", "mpje", "mpje_key",
     "mpje_all", "collision", "aggregate", "compute_metrics", "METRIC_KEYS",
-    "rigid_align", "apply_similarity", "rte", "w_mpjpe", "wa_mpjpe", "path_length",
+    "rigid_align", "apply_similarity", "rte", "w_mpjpe", "wa_mpjpe", "smooth_path", "path_length",
     "head_above_toes", "camera_rotation_error_deg", "camera_height_error", "compute_world_metrics",
     "WORLD_METRIC_KEYS",
 ]
@@ -502,23 +502,28 @@ def _smooth_linear(x: np.ndarray, h: int) -> np.ndarray:
     return np.lib.stride_tricks.sliding_window_view(pad, 2 * h + 1, axis=0).mean(-1)
 
 
-def path_length(root, fps, smooth_s: float = PATH_SMOOTH_S, valid=None) -> float:
-    """Length (m) of the root path ``root`` (T, 3), smoothed so jitter does not count.
+def smooth_path(root, fps, smooth_s: float = PATH_SMOOTH_S, valid=None, what: str = "path smoothing") -> np.ndarray:
+    """The root path ``root`` (T, 3) smoothed so jitter does not count; NaN at invalid frames.
 
-    Inside each run of valid frames the path is smoothed by a centred moving average of
-    ``2 h + 1`` frames, ``h = round(smooth_s * fps) // 2`` (15 frames = 0.5 s at 30 fps; the ends
-    padded by point reflection so a straight constant-speed path keeps its length exactly, and
-    h shrinks for runs shorter than the window), then the lengths of the steps are summed;
-    gaps between runs are not counted. ``smooth_s = 0`` gives the raw length.
+    Inside each run of valid frames, a centred moving average of ``2 h + 1`` frames,
+    ``h = round(smooth_s * fps) // 2`` (15 frames = 0.5 s at 30 fps; the ends padded by point
+    reflection so a straight constant-speed path is kept exactly, and h shrinks for runs
+    shorter than the window). ``smooth_s = 0`` keeps the path as it is.
     """
     fps = _check_fps(fps)
-    x, v = _check_points(root, 1, "path length", valid)
+    x, v = _check_points(root, 1, what, valid)
     h = int(round(float(smooth_s) * fps)) // 2
-    total = 0.0
+    out = np.full_like(x, np.nan)
     for a, b in _runs(v):
-        seg = _smooth_linear(x[a:b], h)
-        total += float(np.linalg.norm(np.diff(seg, axis=0), axis=-1).sum())
-    return total
+        out[a:b] = _smooth_linear(x[a:b], h)
+    return out
+
+
+def path_length(root, fps, smooth_s: float = PATH_SMOOTH_S, valid=None) -> float:
+    """Length (m) of the root path ``root`` (T, 3) after :func:`smooth_path`: the lengths of
+    the steps inside the valid runs, summed (gaps between runs are not counted)."""
+    p = smooth_path(root, fps, smooth_s, valid, what="path length")
+    return float(np.nansum(np.linalg.norm(np.diff(p, axis=0), axis=-1)))
 
 
 def head_above_toes(joints, valid=None) -> float:

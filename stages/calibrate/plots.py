@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from scenemi.io.atomic import atomic_path
+from scenemi.metrics import smooth_path
 
 from .. import geometry as geo
 
@@ -131,15 +132,9 @@ def plot_camera_motion(path, cam2world: np.ndarray, root_world: np.ndarray, vali
     c = ax[2]
     if T > 1:
         c.plot(t[1:], np.linalg.norm(np.diff(C, axis=0), axis=1) * fps, c="tab:blue", lw=1, label="camera")
-        w = max(1, int(round(0.5 * fps)))
-        rs = np.stack([np.convolve(np.nan_to_num(r[:, j]), np.ones(w) / w, mode="same") for j in range(3)], 1)
-        v = np.linalg.norm(np.diff(rs, axis=0), axis=1) * fps
-        v[~(valid[1:] & valid[:-1])] = np.nan
-        h = w // 2                                   # the moving average's ends are partial
-        if h:
-            v[:h] = np.nan
-            v[-h:] = np.nan
-        c.plot(t[1:], v, c="tab:orange", lw=1.5, label="person (root, 0.5 s)")
+        if valid.any():  # NaN steps (an invalid frame) leave gaps in the curve
+            v = np.linalg.norm(np.diff(smooth_path(root_world, fps, valid=valid), axis=0), axis=1) * fps
+            c.plot(t[1:], v, c="tab:orange", lw=1.5, label="person (root, 0.5 s)")
     if legs_speed is not None:
         c.plot(t, legs_speed, c="tab:purple", lw=1, label="person's legs")
     c.set_xlabel("time (s)")

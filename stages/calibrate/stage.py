@@ -31,6 +31,7 @@ from pipeline.logging import get_logger
 from scenemi import __version__
 from scenemi.errors import InputError
 from scenemi.io.atomic import write_json
+from scenemi.metrics import PATH_SMOOTH_S, smooth_path
 from scenemi.skeleton import JOINT_INDEX
 
 from .. import geometry as geo
@@ -53,8 +54,6 @@ JUMP_FACTOR = 3.0
 #: person's world speed over their legs' own speed must lie in ``SPEED_RATIO_RANGE``.
 SPEED_CHECK_MIN_MPS = 0.7
 SPEED_RATIO_RANGE = (0.5, 2.0)
-#: Smoothing (s) of the person's world root path before its speed is taken.
-PATH_SMOOTH_S = 0.5
 
 
 def _apply(M: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -69,17 +68,13 @@ def _rotation_only(R: np.ndarray) -> np.ndarray:
 
 
 def _smooth_speed(x: np.ndarray, valid: np.ndarray, fps: float) -> float | None:
-    """Median speed (m/s) of a path (T, 3) after a moving average over ``PATH_SMOOTH_S``."""
-    w = max(1, int(round(PATH_SMOOTH_S * fps)))
+    """Median speed (m/s) of a path (T, 3) smoothed as :func:`scenemi.metrics.smooth_path` does
+    (0.5 s); None with too few valid frames for the window."""
     ok = np.asarray(valid, bool) & np.isfinite(x).all(1)
-    if ok.sum() < w + 2:
+    if ok.sum() < round(PATH_SMOOTH_S * fps) + 2:
         return None
-    idx = np.flatnonzero(ok)
-    k = np.ones(w) / w
-    sm = np.stack([np.convolve(x[idx, j], k, mode="valid") for j in range(3)], 1)
-    ti = np.convolve(idx.astype(float), k, mode="valid")
-    dt = np.diff(ti) / fps
-    v = np.linalg.norm(np.diff(sm, axis=0), axis=1) / np.maximum(dt, 1e-9)
+    v = np.linalg.norm(np.diff(smooth_path(x, fps, valid=ok), axis=0), axis=1) * fps
+    v = v[np.isfinite(v)]
     return float(np.median(v)) if len(v) else None
 
 
