@@ -14,7 +14,6 @@ chosen, and the hmr rule's seconds for reference.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import platform
 import shutil
@@ -26,7 +25,11 @@ from pathlib import Path
 import cv2
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
 SNAKEFILE = REPO / "workflows" / "Snakefile"
+
+from pipeline.formats import read_rule_seconds  # noqa: E402
+from pipeline.paths import Layout  # noqa: E402
 
 
 def n_frames(path: Path) -> int:
@@ -52,15 +55,6 @@ def make_clip(src: Path, dst: Path, size: str, frames: int) -> None:
                    check=True)
 
 
-def rule_seconds(results: Path, rule: str, clip: str) -> float | None:
-    p = results / "benchmarks" / rule / f"{clip}.tsv"
-    if not p.is_file():
-        return None
-    with open(p) as f:
-        rows = list(csv.DictReader(f, delimiter="\t"))
-    return float(rows[-1]["s"]) if rows else None
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("clip", type=Path)
@@ -79,7 +73,8 @@ def main(argv=None) -> int:
     if not clip.is_file():
         make_clip(args.clip, clip, args.size, args.frames)
     results = work / "results"
-    target = results / name / "camera" / "camera.json"
+    lay = Layout(results)
+    target = lay.camera_json(name)
     cmd = [sys.executable, "-m", "snakemake", "-s", str(SNAKEFILE), "--cores", str(args.cores),
            "--config", f"videos={videos}", f"results={results}", "--", str(target)]
     p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
@@ -88,8 +83,8 @@ def main(argv=None) -> int:
         return 1
     cam = json.loads(target.read_text())
     print(json.dumps({"clip": str(args.clip), "size": args.size, "frames": n_frames(clip),
-                      "calibrate_s": rule_seconds(results, "calibrate", name),
-                      "hmr_s": rule_seconds(results, "hmr", name),
+                      "calibrate_s": read_rule_seconds(lay.benchmark("calibrate", name)),
+                      "hmr_s": read_rule_seconds(lay.benchmark("hmr", name)),
                       "camera_model": cam["method"]["motion"], "reason": cam["camera_motion"]["reason"],
                       "machine": f"{platform.machine()}, {len(__import__('os').sched_getaffinity(0))} cores"}))
     return 0

@@ -10,7 +10,6 @@ measured (each job also pays the start of a Python process with its imports).
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -21,6 +20,11 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from pipeline.formats import read_rule_seconds  # noqa: E402
+from pipeline.paths import WILDCARD, Layout  # noqa: E402
+
 STAGES = ("frames", "segment", "intrinsics", "hmr", "calibrate", "raw_motion")
 
 
@@ -39,9 +43,10 @@ def main() -> None:
         wall = time.perf_counter() - t
         per = {}
         for stage in STAGES:
-            for f in sorted((res / "benchmarks" / stage).glob("*.tsv")):
-                row = next(csv.DictReader(f.open(), delimiter="\t"))
-                per.setdefault(f.stem, {})[stage] = round(float(row["s"]), 2)
+            for f in sorted(Layout(res).benchmark(stage, WILDCARD).parent.glob("*.tsv")):
+                sec = read_rule_seconds(f)
+                if sec is not None:
+                    per.setdefault(f.stem, {})[stage] = round(sec, 2)
     print(json.dumps({"machine": f"{platform.machine()}, {os.cpu_count()} cores", "cores": args.cores,
                       "returncode": p.returncode, "wall_s": round(wall, 1), "stages_s": per}, indent=2))
 

@@ -45,7 +45,6 @@ in one table, clip by clip.
 from __future__ import annotations
 
 import argparse
-import csv
 import fnmatch
 import json
 import os
@@ -61,6 +60,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from pipeline.formats import read_rule_seconds  # noqa: E402
+from pipeline.paths import Layout  # noqa: E402
 from scenemi import metrics as M  # noqa: E402
 from scenemi.errors import InputError  # noqa: E402
 
@@ -145,7 +146,7 @@ def error_line(results: Path, clip: str) -> str:
     """The error of the last stage that left a log for this clip (stages after a failure do not
     run): its last ERROR line, else its last line, without the time stamp."""
     for stage in reversed(STAGES):
-        log = results / "logs" / stage / f"{clip}.log"
+        log = Layout(results).log(stage, clip)
         if log.is_file():
             lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
             errs = [ln for ln in lines if " ERROR " in ln or "Error" in ln]
@@ -211,11 +212,7 @@ def _r(x, nd=4):
 
 
 def calibrate_seconds(results: Path, clip: str):
-    f = results / "benchmarks" / "calibrate" / f"{clip}.tsv"
-    try:
-        return float(next(csv.DictReader(f.open(), delimiter="\t"))["s"])
-    except (OSError, StopIteration, KeyError, ValueError):
-        return None
+    return read_rule_seconds(Layout(results).benchmark("calibrate", clip))
 
 
 def evaluate(clip: str, motion_npz: Path, camera_json: Path, video_json: Path, truth: Path,
@@ -285,16 +282,17 @@ def evaluate(clip: str, motion_npz: Path, camera_json: Path, video_json: Path, t
 
 
 def clip_paths(results: Path, clip: str, camera: str):
-    base = results / clip
-    if camera == "true":
-        return base / "true_camera" / "motion_raw.npz", base / "true_camera" / "camera.json"
-    return base / "hmr" / "motion_raw.npz", base / "camera" / "camera.json"
+    if camera == "true":  # the benchmark's own folder beside the workflow's artifacts
+        base = results / clip / "true_camera"
+        return base / "motion_raw.npz", base / "camera.json"
+    lay = Layout(results)
+    return lay.motion_raw(clip), lay.camera_json(clip)
 
 
 def evaluate_clip(clip: str, results: Path, truth: Path, camera: str = "estimated") -> dict:
     """A row for one clip; a clip without results is 'failed' with its log's error line."""
     motion_npz, camera_json = clip_paths(results, clip, camera)
-    video_json = results / clip / "frames" / "video.json"
+    video_json = Layout(results).video_json(clip)
     if not (motion_npz.is_file() and camera_json.is_file() and video_json.is_file()):
         return {"clip": clip, "camera": camera, "status": "failed", "error": error_line(results, clip)}
     try:
@@ -311,20 +309,19 @@ def rerun_with_true_camera(clip: str, results: Path, truth: Path) -> None:
     from scenemi.io.atomic import write_json
     from stages import raw_motion
 
-    base = results / clip
-    video_json = base / "frames" / "video.json"
-    motion_cam = base / "hmr" / "motion_cam.npz"
-    if not (video_json.is_file() and motion_cam.is_file() and (base / "camera" / "camera.json").is_file()):
+    lay = Layout(results)
+    video_json, motion_cam, camera_json = lay.video_json(clip), lay.motion_cam(clip), lay.camera_json(clip)
+    if not (video_json.is_file() and motion_cam.is_file() and camera_json.is_file()):
         return                                       # the estimated run failed: nothing to redo
     video = read_video_json(video_json)
     tcam = read_json(truth / f"{clip}.camera.json")
     C = truth_cam_per_frame(tcam, video)
     static = bool(np.allclose(C, C[:1]))
-    cam = read_json(base / "camera" / "camera.json")
+    cam = read_json(camera_json)
     cam.update(cam2world=(C[0] if static else C).tolist(), static=static,
                camera_height=float(tcam["camera_height"]),
                method={**(cam.get("method") or {}), "motion": "ground_truth"})
-    out = base / "true_camera"
+    out = results / clip / "true_camera"
     write_json(out / "camera.json", cam)
     log = get_logger("benchmark.world.true_camera", out / "raw_motion.log")
     try:

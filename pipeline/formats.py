@@ -66,3 +66,15 @@ def read_video_json(path: str | os.PathLike) -> dict:
         elif not _positive_int(rec[k]):
             raise InputError(path, f"'{k}' is not a positive integer (got {rec[k]!r})")
     return rec
+
+
+def read_rule_seconds(path) -> float | None:
+    """Wall seconds (``s``, the first run) of a Snakemake ``benchmark:`` file
+    (``<results>/benchmarks/<stage>/<video>.tsv``); None when it is missing or unreadable."""
+    import csv
+
+    try:
+        with open(path) as f:
+            return float(next(csv.DictReader(f, delimiter="\t"))["s"])
+    except (OSError, StopIteration, KeyError, ValueError):
+        return None
