@@ -9,6 +9,19 @@ import numpy as np
 from stages import frames
 
 FIXTURES = Path(__file__).parent / "fixtures"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def load_script(relpath: str, name: str | None = None):
+    """A script of the repository that is not in a package (``benchmarks/world.py``,
+    ``scripts/build_corpus.py``) imported as a module, to test its functions."""
+    import importlib.util
+
+    path = REPO / relpath
+    spec = importlib.util.spec_from_file_location(name or path.stem, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def astronaut() -> np.ndarray:

@@ -1,10 +1,8 @@
 """The in-betweening benchmark's own logic: the sampler comparison and the jerk per distance to
 the keys (the sampling itself is covered by test_shipped_model)."""
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from helpers import load_script
 
 from scenemi.motion import Motion
 from scenemi.skeleton import Skeleton
@@ -12,10 +10,7 @@ from scenemi.skeleton import Skeleton
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_inbetween", Path(__file__).parents[1] / "benchmarks" / "inbetween.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("benchmarks/inbetween.py", "bench_inbetween")
 
 
 def test_respaced_loses_only_when_worse(bench):

@@ -1,12 +1,11 @@
 """The world benchmark's evaluation (not the workflow run): a fake results folder whose raw
 motion is the truth in another world (rotated about z and moved) gives RTE 0, W-MPJPE 0 and the
 camera height error written into its camera.json."""
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import load_script
 
 from scenemi.motion import save_motion
 from scenemi.rotations import axis_angle_to_matrix
@@ -18,10 +17,7 @@ N = 60
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_world", Path(__file__).parents[1] / "benchmarks" / "world.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("benchmarks/world.py", "bench_world")
 
 
 def pan_cams(n, deg_per_frame):

@@ -246,15 +246,12 @@ def test_bad_input(tmp_path):
 
 
 def test_script_no_mirror_and_split_asset(built, tmp_path, capsys):
-    import importlib.util
+    from helpers import load_script
 
     root, out0, _ = built
     out = tmp_path / "out"
     shutil.copytree(out0, out)
-    spec = importlib.util.spec_from_file_location("build_corpus_script",
-                                                  Path(__file__).parents[1] / "scripts" / "build_corpus.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("scripts/build_corpus.py", "build_corpus_script")
     asset = tmp_path / "split.json"
     argv = [str(root), str(out), "--window", str(W), "--stride", str(S), "--no-mirror", "--split-asset", str(asset)]
     assert script.main(argv) == 0

@@ -244,12 +244,10 @@ def test_place_motion_is_a_proper_rigid_map():
 
 def test_shipped_sample_is_what_the_renderer_draws(fixtures):
     """Frame 0 of samples/videos/cmu_stand.mp4 (H.264) against a fresh render of it."""
-    import importlib.util
+    from helpers import load_script
 
     repo = fixtures.parents[1]
-    spec = importlib.util.spec_from_file_location("make_sample_video", repo / "scripts" / "make_sample_video.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("scripts/make_sample_video.py")
     truth = json.loads((repo / "samples" / "ground_truth" / "cmu_stand.camera.json").read_text())
     motion = import_motion(fixtures / "mocap" / "cmu_01_01_excerpt.bvh").slice(0, 1)
     room = render.Room(wall_y=truth["wall"]["y"], texture="checker")

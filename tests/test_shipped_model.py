@@ -119,11 +119,9 @@ def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
 def test_manifest_rebuild_matches_the_stages(shipped):
     """The manifest's rebuild command is the one derived from the stages stored in the shipped
     file (a stale manifest or card after a re-train fails here)."""
-    import importlib.util
+    from helpers import load_script
 
-    spec = importlib.util.spec_from_file_location("ship_checkpoint", Path(__file__).parents[1] / "scripts" / "ship_checkpoint.py")
-    ship = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(ship)
+    ship = load_script("scripts/ship_checkpoint.py")
     stages = training_history(load_checkpoint(SHIPPED_CHECKPOINT))
     cmd = ship.rebuild_command([h["train_config"] for h in stages], 0.3)
     entry = json.loads((ASSET_DIR / "MANIFEST.json").read_text())["assets"][SHIPPED_CHECKPOINT.name]
