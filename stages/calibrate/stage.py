@@ -291,8 +291,7 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
         else:
             log.info("floor normal vs vertical vanishing direction: %.1f deg", vp_check)
     body_deg = geo.angle_deg(n, body_frame) if body_frame is not None else None
-    Mw = cam2world[None] if model == "static" else cam2world
-    joints_w = _apply(np.broadcast_to(Mw, (T, 4, 4)), lm["joints_cam"])
+    joints_w = joints_frame @ world_from_cam0[:3, :3].T + world_from_cam0[:3, 3]
     checks = world_checks(joints_w, valid, cam_height)
     log.info("checks: camera height %.2f m, head above toes in %.1f%% of the valid frames, head height "
              "(p95) %.2f m, head over the soles %.2f m (median)", cam_height, 100 * checks["head_above_toes_frac"],
@@ -348,8 +347,7 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
     plot_floor(plot_png, contacts, floor, cam2world if model == "static" else cam2world[0],
                None if model == "static" else cam2world, title_extra=extra)
     if motion_png is not None:
-        legs = body_speed(_apply(_rotation_only(np.broadcast_to(Mw, (T, 4, 4))[:, :3, :3].copy()), lm["joints_cam"]),
-                          valid, np.array([0.0, 0.0, 1.0]), fps)["per_frame"]
+        legs = body_speed(joints_w, valid, np.array([0.0, 0.0, 1.0]), fps)["per_frame"]
         plot_camera_motion(motion_png, cam2world, joints_w[:, JOINT_INDEX["pelvis"]], valid, fps, model,
                            cm["reason"] or "", legs_speed=legs,
                            tracked_rot=tracked if model == "sfm" else None)
