@@ -1,7 +1,7 @@
 """World-frame accuracy of the front end on clips with ground truth (WHAM / GVHMR metrics).
 
     python benchmarks/world.py [--clips NAME|GLOB ...] [--results DIR] [--skip-run] [--true-camera]
-                               [--truth DIR] [--label L] [--json OUT] [--cores 2]
+                               [--known-stature] [--truth DIR] [--label L] [--json OUT] [--cores 2]
     python benchmarks/world.py --compare A.json B.json [C.json ...]
 
 Runs the workflow (frames -> segment -> intrinsics -> hmr -> calibrate -> raw_motion, one
@@ -27,6 +27,10 @@ by a rigid transform, which each metric aligns away as it says):
   rotation);
 * ``head_above_toes``, ``foot_skating``, ``jerk`` (m/s^3) of the raw motion; ``camera_model``
   (camera.json ``method.motion``); ``calibrate_s`` (the calibrate rule's benchmark file).
+
+``--known-stature`` gives the workflow each subject's true stature (``subject_height_m``, the true
+motion's ``Skeleton.height()``), as a user who knows it would: the metric scale then comes from it
+instead of BlazePose's size. Give it its own ``--results`` so both runs stay.
 
 ``--true-camera`` adds a second row per clip: the truth's cam2world written into a copy of
 camera.json (``<results>/<clip>/true_camera/camera.json``) and raw_motion rerun on it
@@ -120,9 +124,20 @@ def select_clips(tokens: list[str] | None, truth: Path) -> dict[str, Path]:
 
 
 # ------------------------------------------------------------------------------ workflow
-def run_workflow(clips: dict[str, Path], results: Path, cores: int) -> dict:
+def true_statures(clips: dict[str, Path], truth: Path) -> dict[str, float]:
+    """{clip: stature (m)} of the true motions' skeletons (Skeleton.height), for the clips that
+    have one."""
+    from scenemi.motion import load_motion
+
+    return {name: round(float(load_motion(truth / f"{name}.motion.npz").skeleton.height()), 4)
+            for name in clips if (truth / f"{name}.motion.npz").is_file()}
+
+
+def run_workflow(clips: dict[str, Path], results: Path, cores: int,
+                 statures: dict[str, float] | None = None) -> dict:
     """One Snakemake call over all clips (--keep-going); a folder of links to the clips is the
-    workflow's videos folder. Its output goes to <results>/world_benchmark.snakemake.log."""
+    workflow's videos folder. Its output goes to <results>/world_benchmark.snakemake.log.
+    ``statures``: the workflow's ``subject_height_m`` (written to <results>/known_stature.yaml)."""
     videos = results / "_videos"                  # not a valid video name: never a clip's folder
     videos.mkdir(parents=True, exist_ok=True)
     want = {f"{name}{src.suffix.lower()}": os.path.relpath(src.resolve(), videos) for name, src in clips.items()}
@@ -134,6 +149,12 @@ def run_workflow(clips: dict[str, Path], results: Path, cores: int) -> dict:
             (videos / name).symlink_to(target)
     cmd = [sys.executable, "-m", "snakemake", "-s", str(SNAKEFILE), "--cores", str(cores), "--keep-going",
            "--directory", str(results), "--config", f"videos={videos}", f"results={results}"]
+    if statures:
+        import yaml
+
+        extra = results / "known_stature.yaml"
+        extra.write_text(yaml.safe_dump({"subject_height_m": statures}))
+        cmd[cmd.index("--config"):cmd.index("--config")] = ["--configfile", str(extra)]
     t = time.perf_counter()
     p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - t
@@ -375,6 +396,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--skip-run", action="store_true", help="only evaluate the results already there")
     ap.add_argument("--true-camera", action="store_true",
                     help="also rerun raw_motion with the truth's camera and evaluate that")
+    ap.add_argument("--known-stature", action="store_true",
+                    help="give the workflow each subject's true stature (subject_height_m, from the true "
+                         "motion's skeleton); use another --results folder to keep both runs")
     ap.add_argument("--label", default="current", help="name of this run in the table / JSON (default: current)")
     ap.add_argument("--json", type=Path, help="write the rows here")
     ap.add_argument("--cores", type=int, default=2)
@@ -391,11 +415,12 @@ def main(argv: list[str] | None = None) -> int:
     if not clips:
         raise SystemExit("world.py: error: no clips (no video with a <clip>.camera.json truth)")
     run = None
+    statures = true_statures(clips, truth) if args.known_stature else {}
     if not args.skip_run:
-        run = run_workflow(clips, results, args.cores)
+        run = run_workflow(clips, results, args.cores, statures)
     rows = []
     for clip in clips:
-        rows.append({"run": args.label, **evaluate_clip(clip, results, truth)})
+        rows.append({"run": args.label, **evaluate_clip(clip, results, truth), "subject_height_m": statures.get(clip)})
         if args.true_camera:
             try:
                 rerun_with_true_camera(clip, results, truth)

@@ -84,6 +84,10 @@ class Config:
     """Detection/tracking confidence below which a frame has no person (marked invalid)."""
     mask_threshold: float = 0.5
     """Person-mask probability above which a pixel is the person."""
+    subject_height_m: float | dict | None = None
+    """The person's known stature (sole to head top) in metres, or ``{video name: metres}`` for
+    some videos. It fixes the world's metric scale (the monocular scale comes from the body);
+    None: BlazePose's own size (about 1.6 m for every adult)."""
 
 
 _SCHEMA_CACHE: dict | None = None
@@ -168,6 +172,26 @@ def load_config(source: Mapping | str | os.PathLike | None = None, *, require_vi
             msgs.append(f"config key '{key}': {e.message}")
         raise ConfigError(where, "; ".join(msgs))
     return cfg
+
+
+def subject_height(cfg: Mapping, video: str) -> float | None:
+    """The stature ``subject_height_m`` gives for ``video`` (one number for all, a mapping's
+    entry for this video, or None)."""
+    value = cfg.get("subject_height_m")
+    if isinstance(value, Mapping):
+        value = value.get(video)
+    return None if value is None else float(value)
+
+
+def check_subject_heights(cfg: Mapping, videos) -> None:
+    """A ``subject_height_m`` mapping may only name videos of the ``videos`` folder (a typo
+    would silently leave the prior in place)."""
+    value = cfg.get("subject_height_m")
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(videos))
+        if unknown:
+            raise ConfigError(None, f"config key 'subject_height_m' names videos that are not among the inputs: "
+                                    f"{', '.join(unknown)} (inputs: {', '.join(sorted(videos))})")
 
 
 def describe() -> dict[str, str]:

@@ -119,6 +119,12 @@ class Skeleton:
         r = self.rest_joints()
         return float(r[JOINT_INDEX["head"], 1] + HEAD_TOP - (r[list(ANKLE_JOINTS), 1].min() - ANKLE_HEIGHT))
 
+    def scale_for_height(self, height: float) -> float:
+        """The factor on every offset that gives this skeleton the standing ``height`` (the sole and
+        head-top margins of :meth:`height` are fixed, so it is not simply the height ratio)."""
+        margins = HEAD_TOP + ANKLE_HEIGHT
+        return (float(height) - margins) / (self.height() - margins)
+
     def mirrored(self) -> "Skeleton":
         off = self.offsets[list(MIRROR)].copy()
         off[:, 0] *= -1.0

@@ -16,6 +16,12 @@ camera-aligned axes). The 33 landmarks become the 22 SMPL joints through the fix
 the world landmarks against the image landmarks (:func:`stages.blazepose.solve_pnp`, started
 from the previous frame's pose): ``x_cam = R @ x_world + t``.
 
+Scale: BlazePose's metric landmarks give nearly every adult a 1.6 m skeleton, so the distance to
+the camera (and with it the world's scale downstream) is off by the subject's size ratio. With
+``cfg['subject_height_m']`` (a known stature) the landmarks, the translations and the skeleton
+are all scaled by the factor that gives the skeleton that height
+(:meth:`scenemi.skeleton.Skeleton.scale_for_height`); the projections are unchanged.
+
 A frame is invalid (``valid = False``, NaN in landmarks.npz) when BlazePose finds no person
 (nothing above the confidence threshold), when fewer than ``MIN_VISIBLE`` landmarks are visible,
 or when PnP finds no pose in front of the camera: never invented. With persons in fewer than
@@ -58,7 +64,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from pipeline.config import load_config
+from pipeline.config import ConfigError, load_config
 from pipeline.formats import read_video_json
 from pipeline.logging import get_logger, progress
 from pipeline.paths import frame_name
@@ -67,7 +73,7 @@ from scenemi.errors import InputError
 from scenemi.ik import fit_skeleton, inverse_kinematics
 from scenemi.io.atomic import atomic_path, write_npz
 from scenemi.motion import Motion, save_motion
-from scenemi.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
+from scenemi.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
 from . import blazepose as bp
 from . import geometry as geo
@@ -380,6 +386,10 @@ def run(video_json: str | os.PathLike, intrinsics_json: str | os.PathLike,
     frame_times = np.asarray(rec.get("frame_times") or (np.arange(n) / fps), dtype=np.float64)
     video = rec.get("source") or os.fspath(video_json)
     K = read_intrinsics(intrinsics_json, W, H, log)
+    subject_height = cfg["subject_height_m"]
+    if isinstance(subject_height, dict):
+        raise ConfigError(None, "config key 'subject_height_m': stages.hmr.run takes one stature (metres) "
+                                "or null; resolve a per-video mapping with pipeline.config.subject_height")
     complexity = int(cfg["pose_model_complexity"])
     min_conf = float(cfg["min_pose_confidence"])
     crops = crop_boxes(segment_json, n, W, H, log)
@@ -473,6 +483,20 @@ def run(video_json: str | os.PathLike, intrinsics_json: str | os.PathLike,
 
     vidx = np.flatnonzero(valid)
     skeleton = fit_skeleton(joints_cam[vidx])
+    estimated_height = float(skeleton.height())
+    stature_scale = 1.0
+    if subject_height is not None:
+        # BlazePose gives every subject about the same metric size, and PnP puts a larger body
+        # farther away. The projections do not change when the body and its distance are scaled
+        # together, so a known stature rescales landmarks, translations and skeleton exactly.
+        stature_scale = skeleton.scale_for_height(subject_height)
+        world *= stature_scale
+        cam_t *= stature_scale
+        joints_cam *= stature_scale
+        heels_cam, toes_cam = heels_cam * stature_scale, toes_cam * stature_scale
+        skeleton = Skeleton(skeleton.offsets * stature_scale)
+        log.info("known stature %.3f m (estimated %.3f m): body and distances scaled by %.3f",
+                 subject_height, estimated_height, stature_scale)
     local_v, transl_v = inverse_kinematics(joints_cam[vidx], skeleton)
     src = np.searchsorted(vidx, _nearest_valid(valid))  # position in vidx of each frame's source
     local = local_v[src]
@@ -509,6 +533,9 @@ def run(video_json: str | os.PathLike, intrinsics_json: str | os.PathLike,
         "n_frames": n, "n_valid": n_valid, "valid_fraction": n_valid / n, "invalid": reasons,
         "median_reproj_err_px": med_reproj, "median_pnp_err_px": float(np.nanmedian(pnp_err)),
         "body_height_m": height,
+        "body_height_estimated_m": estimated_height,
+        "subject_height_m": subject_height,
+        "stature_scale": stature_scale,
         "crop": None if crops is None else {"margin": CROP_MARGIN, "smooth_frames": CROP_SMOOTH,
                                             "max_gap": CROP_MAX_GAP, "size": [int(crop_box[0, 2] - crop_box[0, 0]),
                                                                               int(crop_box[0, 3] - crop_box[0, 1])]},

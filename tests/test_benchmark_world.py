@@ -96,3 +96,11 @@ def test_failed_clip_shows_its_log_line_and_compare(bench, tmp_path):
                              "rows": [{"clip": "bad", "camera": "estimated", "status": "ok", "rte_pct": 3.0}]}))
     lines = bench.compare([a, b]).splitlines()
     assert "| bad | current |" in lines[2] and "| bad | new |" in lines[3] and "3.0" in lines[3]
+
+
+def test_known_statures_are_the_true_skeletons_heights(bench, tmp_path):
+    clip, _, truth = fake_clip(tmp_path, moving=False)
+    from scenemi.motion import load_motion
+
+    got = bench.true_statures({clip: truth / "walk.mp4", "nomotion": truth / "x.mp4"}, truth)
+    assert got == {clip: pytest.approx(load_motion(truth / f"{clip}.motion.npz").skeleton.height(), abs=1e-4)}

@@ -14,7 +14,8 @@ def test_defaults_applied():
     assert cfg == {"videos": "vids", "results": "results", "fps": 30, "max_frames": None,
                    "image_fps": 30, "jpeg_quality": 95, "resize_max": None, "intrinsics": None,
                    "calibration_file": None, "fov_prior_deg": 60.0, "static_camera": "auto",
-                   "pose_model_complexity": 1, "min_pose_confidence": 0.5, "mask_threshold": 0.5}
+                   "pose_model_complexity": 1, "min_pose_confidence": 0.5, "mask_threshold": 0.5,
+                       "subject_height_m": None}
     assert "videos" not in default_config()
 
 
@@ -87,3 +88,20 @@ def test_shipped_config_file_is_valid():
     shipped = SCHEMA_PATH.parents[1] / "config" / "config.yaml"
     data = yaml.safe_load(shipped.read_text())
     assert load_config(data) == {**default_config(), "videos": data["videos"]}
+
+
+def test_subject_height_one_value_or_per_video():
+    from pipeline.config import check_subject_heights, subject_height
+
+    one = load_config({"subject_height_m": 1.52}, require_videos=False)
+    assert subject_height(one, "any") == 1.52
+    per = load_config({"subject_height_m": {"walk": 1.8}}, require_videos=False)
+    assert subject_height(per, "walk") == 1.8 and subject_height(per, "run") is None
+    assert subject_height(load_config({}, require_videos=False), "walk") is None
+    check_subject_heights(per, ["walk", "run"])
+    with pytest.raises(ConfigError, match="not among the inputs: wlak"):
+        check_subject_heights(load_config({"subject_height_m": {"wlak": 1.8}}, require_videos=False), ["walk"])
+    # centimetres are refused, with the key and the limit
+    for bad, key in ((170, "'subject_height_m'"), ({"walk": 180}, "'subject_height_m.walk'")):
+        with pytest.raises(ConfigError, match=f"{key}.*maximum of 2.5"):
+            load_config({"subject_height_m": bad}, require_videos=False)

@@ -224,6 +224,33 @@ def test_motion_file_has_every_key_in_the_camera_frame(astro_run):
     assert count == N_FRAMES
 
 
+def test_known_stature_scales_the_body_and_its_distance_not_its_image(astro_run, tmp_path):
+    """subject_height_m: the body gets that stature and its distance grows with it, while every
+    projection stays where it was (PnP is exact under a common scale)."""
+    root, meta, K = astro_run
+    est = meta["body_height_m"]
+    target = round(est * 1.1, 3)
+    meta2 = run_hmr(tmp_path, root / "frames" / "video.json", root / "intrinsics.json",
+                    cfg={"subject_height_m": target})
+    assert meta2["body_height_m"] == pytest.approx(target, abs=1e-6)
+    assert meta2["body_height_estimated_m"] == pytest.approx(est, abs=1e-6)
+    s = meta2["stature_scale"]
+    assert 1.1 < s < 1.15 and meta["stature_scale"] == 1.0  # the sole and head-top margins do not scale
+    a, b = (dict(np.load(outputs(r)[0])) for r in (root, tmp_path))
+    for k in ("joints_cam", "joints_fit_cam", "heels_cam", "toes_cam", "cam_t", "world_landmarks"):
+        np.testing.assert_allclose(b[k], a[k] * s, rtol=1e-4, atol=1e-5, err_msg=k)
+    np.testing.assert_allclose(bp.project(b["joints_fit_cam"], K), bp.project(a["joints_fit_cam"], K), atol=0.05)
+    assert load_motion(outputs(tmp_path)[1]).skeleton.height() == pytest.approx(target, abs=1e-6)
+
+
+def test_a_per_video_stature_mapping_must_be_resolved_first(astro_run, tmp_path):
+    root, _, _ = astro_run
+    with pytest.raises(InputError, match="subject_height_m.*pipeline.config.subject_height"):
+        run_hmr(tmp_path, root / "frames" / "video.json", root / "intrinsics.json",
+                cfg={"subject_height_m": {"clip": 1.7}})
+    assert not outputs(tmp_path)[0].exists()
+
+
 def test_blank_frames_are_invalid_not_invented(tmp_path):
     blank = np.full((512, 512, 3), 128, np.uint8)
     images = [astronaut()] * 4 + [blank] * 3 + [astronaut()] * 4

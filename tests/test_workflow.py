@@ -139,3 +139,18 @@ def test_workflow_bad_config_is_explained(tmp_path):
     p = snakemake(tmp_path, "-n", config=["fsp=30"])
     assert p.returncode != 0
     assert "unknown config key 'fsp' (did you mean 'fps'?)" in p.stdout + p.stderr
+
+
+def test_workflow_stature_config_is_checked_against_the_videos(tmp_path):
+    (tmp_path / "videos").mkdir()
+    make_video(tmp_path / "videos" / "a.avi", 30, 3)
+    extra = tmp_path / "stature.yaml"
+    extra.write_text("subject_height_m: {b: 1.7}\n")
+    p = snakemake(tmp_path, "-n", "--configfile", str(extra))
+    assert p.returncode != 0
+    assert "'subject_height_m' names videos that are not among the inputs: b (inputs: a)" in p.stdout + p.stderr
+    p = snakemake(tmp_path, "-n", config=["subject_height_m=170"])
+    assert p.returncode != 0 and "170 is greater than the maximum of 2.5" in p.stdout + p.stderr
+    extra.write_text("subject_height_m: {a: 1.7}\n")
+    p = snakemake(tmp_path, "-n", "--configfile", str(extra))
+    assert p.returncode == 0, p.stdout + p.stderr

@@ -4,6 +4,7 @@ import os
 
 from snakemake.exceptions import WorkflowError
 
+from pipeline.config import check_subject_heights, subject_height
 from pipeline.paths import VIDEO_NAME_REGEX, Layout, discover_videos
 from scenemi.errors import InputError
 
@@ -15,6 +16,10 @@ try:
     VIDEOS = {name: os.fspath(path) for name, path in discover_videos(config["videos"]).items()}
 except InputError as e:
     raise WorkflowError(f"config 'videos': {e}\n(point it at your videos: --config videos=path/to/videos)")
+try:
+    check_subject_heights(config, VIDEOS)
+except InputError as e:
+    raise WorkflowError(f"bad configuration: {e}")
 
 
 wildcard_constraints:
@@ -34,6 +39,12 @@ def video_source(wildcards):
 def stage_config(*keys):
     """The config keys a stage reads, as a dict (used as `params:` so changing one reruns it)."""
     return {k: config[k] for k in keys}
+
+
+def hmr_config(wildcards):
+    """hmr's config: the pose model's keys and this video's known stature (or None)."""
+    return {**stage_config("pose_model_complexity", "min_pose_confidence"),
+            "subject_height_m": subject_height(config, wildcards.video)}
 
 
 def log_path(stage):

@@ -19,7 +19,7 @@ rule hmr:
         motion_cam=LAYOUT.pattern("motion_cam"),
         overlay=LAYOUT.pattern("hmr_overlay"),
     params:
-        cfg=stage_config("pose_model_complexity", "min_pose_confidence"),
+        cfg=hmr_config,
     log:
         log_path("hmr"),
     benchmark:

@@ -110,3 +110,14 @@ properties:
     maximum: 1
     default: 0.5
     description: Person-mask probability above which a pixel is the person.
+  subject_height_m:
+    type: ["number", "object", "null"]
+    minimum: 0.5
+    maximum: 2.5
+    additionalProperties: {type: number, minimum: 0.5, maximum: 2.5}
+    default: null
+    description: >-
+      The person's known stature (sole to head top) in metres, or a mapping {video name: metres}
+      for some videos. It fixes the world's metric scale (the monocular scale comes from the
+      body); null: BlazePose's own size (about 1.6 m for every adult). A value outside 0.5-2.5 is
+      refused (centimetres are not metres).
