@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from scenemi import rotations as rot
-from scenemi.body import BodyModel
-from scenemi.ik import inverse_kinematics
-from scenemi.skeleton import NUM_JOINTS, Skeleton, forward_kinematics
+from scenemi.core import rotations as rot
+from scenemi.core.body import BodyModel
+from scenemi.core.ik import inverse_kinematics
+from scenemi.core.skeleton import NUM_JOINTS, Skeleton, forward_kinematics
 
 
 def timed(fn, repeat=3):
@@ -63,8 +63,8 @@ def main() -> None:
     res["ik_frames_per_s"] = round(n / res["ik_s"])
 
     if args.bandai:
-        from scenemi.io.bvh import bvh_global, read_bvh
-        from scenemi.retarget import import_bvh
+        from scenemi.core.io.bvh import bvh_global, read_bvh
+        from scenemi.core.retarget import import_bvh
 
         files = sorted(args.bandai.glob("*.bvh"))
         t = time.perf_counter()

@@ -41,7 +41,7 @@ def main() -> None:
     t_import = time.perf_counter() - t
 
     from pipeline.logging import get_logger
-    from scenemi.io.atomic import write_json
+    from scenemi.core.io.atomic import write_json
     from stages import frames, hmr, segment
 
     log = get_logger("benchmark")

@@ -13,8 +13,8 @@ disjoint from training's) and the collision metrics, counted against the furnitu
     clean_60   clean keys every 60 frames        clean_15   clean keys every 15 frames
     noisy_3    noisy keys (l = 1) every 3 frames  noisy_15   noisy keys (l = 1) every 15 frames
 
-SceneMI rows are what ``scenemi.sampler.inbetween`` returns by default, i.e. after the key-seam
-smoothing (:mod:`scenemi.seams`) and the foot-contact clean-up (:mod:`scenemi.footlock`); the
+SceneMI rows are what ``scenemi.model.sampler.inbetween`` returns by default, i.e. after the key-seam
+smoothing (:mod:`scenemi.model.seams`) and the foot-contact clean-up (:mod:`scenemi.model.footlock`); the
 ``*_raw`` rows are the same samples before both (they are post-processes, so both rows come from
 one sampling run). The checks use the default rows.
 MPJE is against the clean ground truth. ``--full-steps-windows`` windows are also sampled with
@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from scenemi import metrics as M
-from scenemi.baselines import interpolate, noisy_keys
-from scenemi.body import BodyModel
-from scenemi.sampler import default_t_star, post_process
-from scenemi.motion import Motion
+from scenemi.core import metrics as M
+from scenemi.model.baselines import interpolate, noisy_keys
+from scenemi.core.body import BodyModel
+from scenemi.model.sampler import default_t_star, post_process
+from scenemi.core.motion import Motion
 
 WINDOW = 121
 SETTINGS = {  # name: (key interval, noise level)
@@ -82,7 +82,7 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from scenemi.skeleton import FOOT_JOINTS, PARENTS
+    from scenemi.core.skeleton import FOOT_JOINTS, PARENTS
 
     colors = {"ground_truth": "0.45", "interpolation": "tab:orange", "scenemi_no_scene": "tab:blue",
               "scenemi_no_scene_raw": "tab:purple",
@@ -133,7 +133,7 @@ def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int
                 eta=None, t_star=None) -> list[Motion]:
     """Raw SceneMI samples (no foot lock) of every window, batched (window i seeded with seeds[i],
     default i: the same result as one by one)."""
-    from scenemi.sampler import inbetween_many, prepare_keys
+    from scenemi.model.sampler import inbetween_many, prepare_keys
 
     seeds = range(len(kins)) if seeds is None else seeds
     seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=int(i)) for i, k, s in zip(seeds, kins, scenes)]
@@ -256,8 +256,8 @@ def main() -> None:
     if args.threads:
         torch.set_num_threads(args.threads)
 
-    from scenemi.checkpoint import checkpoint_or_default, load_model
-    from scenemi.corpus import load_corpus
+    from scenemi.model.checkpoint import checkpoint_or_default, load_model
+    from scenemi.data.corpus import load_corpus
 
     torch.manual_seed(0)
     model = checkpoint_or_default(args.model)
@@ -266,7 +266,7 @@ def main() -> None:
     windows = cut_windows(load_corpus(args.corpus, args.split), args.windows)
     rooms = None
     if args.furniture:
-        from scenemi.rooms import FurnitureLibrary, synthesize_room
+        from scenemi.data.rooms import FurnitureLibrary, synthesize_room
 
         lib = FurnitureLibrary.open(args.furniture)
         specs = [synthesize_room(w, lib, HELD_OUT_SEED + i, body=body) for i, (_, w) in enumerate(windows)]
@@ -317,7 +317,7 @@ def main() -> None:
                          gts[i], {k: v[i] for k, v in runs.items() if k in ("interpolation", "scenemi_no_scene_raw", "scenemi_no_scene", "scenemi")},
                          keys)
             if rooms:
-                from scenemi.rooms import render_room
+                from scenemi.data.rooms import render_room
 
                 for method in ("scenemi", "scenemi_no_scene"):
                     render_room(specs[i], lib, runs[method][i], args.figures / f"room_{name}_{method}.png", body,

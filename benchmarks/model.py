@@ -22,13 +22,13 @@ import numpy as np
 import torch
 import trimesh
 
-from scenemi.checkpoint import ModelBundle
-from scenemi.diffusion import CosineSchedule
-from scenemi.nn import CONFIGS, SceneMIDenoiser, parameter_counts
-from scenemi.sampler import WindowBatch, inbetween, sample_windows
-from scenemi.scene import Scene
-from scenemi.synthetic import synthetic_motion
-from scenemi.train import TRAIN_PRESETS, MotionWindowDataset, collate, compute_stats, training_losses
+from scenemi.model.checkpoint import ModelBundle
+from scenemi.model.diffusion import CosineSchedule
+from scenemi.model.nn import CONFIGS, SceneMIDenoiser, parameter_counts
+from scenemi.model.sampler import WindowBatch, inbetween, sample_windows
+from scenemi.core.scene import Scene
+from scenemi.data.synthetic import synthetic_motion
+from scenemi.model.train import TRAIN_PRESETS, MotionWindowDataset, collate, compute_stats, training_losses
 
 
 def _cpu_name() -> str:

@@ -14,7 +14,7 @@ camera, else one per video frame; ``camera_height``; ``camera_path.kind``) and, 
 Clips: by default every video of ``samples/videos/`` and ``samples/world/`` that has a
 ``<clip>.camera.json`` truth; ``--clips`` takes names, globs over those names, or video paths.
 
-Per clip (``scenemi.metrics`` has the definitions; the estimated world differs from the true one
+Per clip (``scenemi.core.metrics`` has the definitions; the estimated world differs from the true one
 by a rigid transform, which each metric aligns away as it says):
 
 * ``rte_pct``: RTE, % of the true root path length (WHAM); ``w_mpjpe100_m``, ``wa_mpjpe100_m``:
@@ -66,7 +66,7 @@ sys.path.insert(0, str(REPO))
 
 from pipeline.formats import read_rule_seconds  # noqa: E402
 from pipeline.paths import Layout  # noqa: E402
-from scenemi import metrics as M  # noqa: E402
+from scenemi.core import metrics as M  # noqa: E402
 from scenemi.errors import InputError  # noqa: E402
 
 SNAKEFILE = REPO / "workflows" / "Snakefile"
@@ -127,7 +127,7 @@ def select_clips(tokens: list[str] | None, truth: Path) -> dict[str, Path]:
 def true_statures(clips: dict[str, Path], truth: Path) -> dict[str, float]:
     """{clip: stature (m)} of the true motions' skeletons (Skeleton.height), for the clips that
     have one."""
-    from scenemi.motion import load_motion
+    from scenemi.core.motion import load_motion
 
     return {name: round(float(load_motion(truth / f"{name}.motion.npz").skeleton.height()), 4)
             for name in clips if (truth / f"{name}.motion.npz").is_file()}
@@ -240,7 +240,7 @@ def evaluate(clip: str, motion_npz: Path, camera_json: Path, video_json: Path, t
              results: Path, camera: str = "estimated") -> dict:
     """One table row: the raw motion and camera of a clip against its truth."""
     from pipeline.formats import read_video_json
-    from scenemi.motion import load_motion
+    from scenemi.core.motion import load_motion
 
     row: dict = {"clip": clip, "camera": camera, "status": "ok", "error": None}
     video = read_video_json(video_json)
@@ -327,7 +327,7 @@ def rerun_with_true_camera(clip: str, results: Path, truth: Path) -> None:
     """<clip>/true_camera/: camera.json with the truth's cam2world, and raw_motion rerun on it."""
     from pipeline.formats import read_video_json
     from pipeline.logging import close_logger, get_logger
-    from scenemi.io.atomic import write_json
+    from scenemi.core.io.atomic import write_json
     from stages import raw_motion
 
     lay = Layout(results)
@@ -433,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nworkflow: {run['wall_s']} s wall, return code {run['returncode']}"
               + ("" if run["returncode"] == 0 else f" ({run['last_line']})"))
     if args.json:
-        from scenemi.io.atomic import write_json
+        from scenemi.core.io.atomic import write_json
         write_json(args.json, {"label": args.label, "rows": rows, "workflow": run, "constants": M.CONSTANTS,
                                "machine": f"{platform.machine()}, {os.cpu_count()} cores",
                                "clips": {n: os.path.relpath(p, REPO) for n, p in clips.items()}})

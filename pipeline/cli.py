@@ -3,7 +3,7 @@
     scenemi convert IN OUT [--asf SKELETON.asf] [--fps 30]
     scenemi metrics MOTION [--scene MESH] [--reference MOTION] [--keyframes N]
     scenemi run VIDEOS [--results DIR] [--cores N] [--target RULE] [-- SNAKEMAKE ARGS...]
-    scenemi train ... / scenemi sample ...   (the SceneMI model: scenemi/cli_model.py)
+    scenemi train ... / scenemi sample ...   (the SceneMI model: scenemi/model/cli_model.py)
 
 Bad input ends with one line naming the file and the problem, and exit status 2.
 """
@@ -17,7 +17,7 @@ from scenemi.errors import InputError
 
 
 def _convert(args) -> dict:
-    from scenemi.retarget import export_motion, import_motion
+    from scenemi.core.retarget import export_motion, import_motion
 
     motion = import_motion(args.input, asf=args.asf, fps=args.fps)
     export_motion(args.output, motion)
@@ -28,8 +28,8 @@ def _convert(args) -> dict:
 def _metrics(args) -> dict:
     import numpy as np
 
-    from scenemi.metrics import compute_metrics
-    from scenemi.retarget import import_motion
+    from scenemi.core.metrics import compute_metrics
+    from scenemi.core.retarget import import_motion
 
     motion = import_motion(args.motion, asf=args.asf)
     reference = key_frames = None
@@ -44,8 +44,8 @@ def _metrics(args) -> dict:
         key_frames = np.unique(np.r_[np.arange(0, len(motion), args.keyframes), len(motion) - 1])
     vertices = scene = None
     if args.scene:
-        from scenemi.body import BodyModel
-        from scenemi.scene import load_scene
+        from scenemi.core.body import BodyModel
+        from scenemi.core.scene import load_scene
 
         scene = load_scene(args.scene)
         vertices = BodyModel.load().pose(motion.local_rotmats, motion.transl, motion.skeleton)
@@ -99,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--target", help="a rule to stop at, e.g. all_frames (default: everything)")
     r.set_defaults(func=_run)
 
-    from scenemi.cli_model import add_sample_parser, add_train_parser
+    from scenemi.model.cli_model import add_sample_parser, add_train_parser
 
     add_train_parser(sub)
     add_sample_parser(sub)

@@ -40,9 +40,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from scenemi.io import sha256_file  # noqa: E402
-from scenemi.io.atomic import atomic_path, write_json  # noqa: E402
-from scenemi.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS  # noqa: E402
+from scenemi.core.io import sha256_file  # noqa: E402
+from scenemi.core.io.atomic import atomic_path, write_json  # noqa: E402
+from scenemi.core.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS  # noqa: E402
 
 ASSET_VERSION = 1
 TARGET_VERTICES = 4000

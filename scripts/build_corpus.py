@@ -5,7 +5,7 @@
 
 MOCAP_ROOT holds one folder per dataset (``bandai-namco/``, ``cmu/``, ``hdm05/{train,test}/...``);
 every BVH, and every AMC with the ASF beside it, becomes a clip. Writes OUT_DIR/clips/*.npz,
-corpus.json, split.json and stats.json (see ``scenemi.corpus``), then prints the totals as JSON.
+corpus.json, split.json and stats.json (see ``scenemi.data.corpus``), then prints the totals as JSON.
 Re-running reuses the clips whose source files did not change. ``--split-asset`` also writes the
 clip ids per split to that file (the committed ``scenemi/assets/corpus_split.json`` is made so).
 """
@@ -17,9 +17,9 @@ import logging
 import sys
 import time
 
-from scenemi.corpus import build_corpus, corpus_stats
+from scenemi.data.corpus import build_corpus, corpus_stats
 from scenemi.errors import InputError
-from scenemi.io.atomic import write_json
+from scenemi.core.io.atomic import write_json
 
 
 def main(argv=None) -> int:

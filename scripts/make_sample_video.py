@@ -4,10 +4,10 @@ Default (no ``--clip``): ``samples/videos/cmu_stand.mp4``, the pipeline's sample
 ``--clip NAME`` (repeatable, or ``--clip all``) renders the moving-camera clips into
 ``samples/world/`` instead. Every clip: our shipped body surface (``scenemi/assets/body_smpl22.npz``,
 derived from the CC0 Anny assets) driven by a mocap fixture from ``tests/fixtures/mocap/``,
-imported with :func:`scenemi.retarget.import_motion` (30 fps, SMPL-22, world z up, floor z = 0,
+imported with :func:`scenemi.core.retarget.import_motion` (30 fps, SMPL-22, world z up, floor z = 0,
 metres) and laid out in the room by a proper rotation about z plus a floor shift
-(:func:`scenemi.render.place_motion`). Every frame of the imported motion is rendered exactly
-once: no looping, no held frames. The renderer is :mod:`scenemi.render` (numpy).
+(:func:`scenemi.data.render.place_motion`). Every frame of the imported motion is rendered exactly
+once: no looping, no held frames. The renderer is :mod:`scenemi.data.render` (numpy).
 
 ``cmu_stand`` (static camera): CMU 01_01's first second; a checkerboard floor (0.5 m squares,
 corners on multiples of 0.5 m) and a back wall y = ``wall.y`` (1 m panel seams, a dado line at
@@ -35,7 +35,7 @@ dataset-1 take covers 10 m.
 Outputs per clip (from the repository root): the video, ``samples/ground_truth/<name>.camera.json``
 (K, size, cam2world: one 4x4 when static, else one per frame, the path's kind, travel and
 rotation range) and ``samples/ground_truth/<name>.motion.npz`` (the true motion,
-:func:`scenemi.motion.save_motion`, frame i = video frame i). The ground truth is for checking
+:func:`scenemi.core.motion.save_motion`, frame i = video frame i). The ground truth is for checking
 the stages, never a pipeline input.
 
 Run::
@@ -57,10 +57,10 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from scenemi import render  # noqa: E402
-from scenemi.body import BodyModel  # noqa: E402
-from scenemi.features import heading_angle  # noqa: E402
-from scenemi.retarget import import_motion  # noqa: E402
+from scenemi.data import render  # noqa: E402
+from scenemi.core.body import BodyModel  # noqa: E402
+from scenemi.core.features import heading_angle  # noqa: E402
+from scenemi.core.retarget import import_motion  # noqa: E402
 
 GENERATOR = "scripts/make_sample_video.py"
 MOCAP = Path("tests/fixtures/mocap")

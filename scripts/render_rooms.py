@@ -36,7 +36,7 @@ def find_asf(amc: Path, asf: str | None) -> Path | None:
 
 
 def load_clip(path: Path, asf: str | None, max_frames: int, window: int = 121):
-    from scenemi.retarget import import_motion
+    from scenemi.core.retarget import import_motion
 
     m = import_motion(path, asf=find_asf(path, asf) if path.suffix.lower() == ".amc" else None)
     if len(m) > max_frames:
@@ -59,9 +59,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the statistics here")
     args = ap.parse_args(argv)
 
-    from scenemi.body import BodyModel
-    from scenemi.metrics import collision
-    from scenemi.rooms import FurnitureLibrary, render_room, synthesize_room, synthetic_sit_motion
+    from scenemi.core.body import BodyModel
+    from scenemi.core.metrics import collision
+    from scenemi.data.rooms import FurnitureLibrary, render_room, synthesize_room, synthetic_sit_motion
 
     src = Path(args.furniture)
     t0 = time.perf_counter()

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import torch
 
-from scenemi.body import ASSET_DIR
-from scenemi.checkpoint import SHIPPED_CHECKPOINT, export_safetensors, load_checkpoint, training_history
-from scenemi.io import sha256_file
+from scenemi.core.body import ASSET_DIR
+from scenemi.model.checkpoint import SHIPPED_CHECKPOINT, export_safetensors, load_checkpoint, training_history
+from scenemi.core.io import sha256_file
 
 LICENCE = ("CC BY-NC 4.0: trained on the Bandai-Namco Research Motiondataset (CC BY-NC 4.0), so the weights "
            "are shared under its terms (attribution, non-commercial); also CMU (free, credit mocap.cs.cmu.edu) "
@@ -102,7 +102,7 @@ def main() -> None:
     card = [
         "# Data card: `scenemi_cpu.safetensors`",
         "",
-        f"The `{cfg.name}` SceneMI network (`scenemi.nn.CONFIGS['{cfg.name}']`, key prior `{cfg.key_prior}`), "
+        f"The `{cfg.name}` SceneMI network (`scenemi.model.nn.CONFIGS['{cfg.name}']`, key prior `{cfg.key_prior}`), "
         f"trained for {step:,} steps of batch {tcfg['batch_size']} in {len(tcfgs)} stage(s) on {args.machine}. EMA weights "
         f"(decay {tcfg['ema_decay']}), stored as float16, run in float32.",
         "",
@@ -112,7 +112,7 @@ def main() -> None:
         f"{train_tot['clips']} clips, {train_tot['frames']:,} frames at 30 fps, {train_tot['windows']:,} windows of "
         f"121 frames with their mirror images.",
         f"- Scenes: {args.room_fraction:.0%} of the windows (fixed by their seed) in a synthetic room of "
-        "`scenemi.rooms` from the BlendSwap CC0 furniture of Sweet Home 3D; the others without scene.",
+        "`scenemi.data.rooms` from the BlendSwap CC0 furniture of Sweet Home 3D; the others without scene.",
         "- No sitting, lying on furniture or object interaction is in the mocap: the scene branch has seen "
         "walking, running, gestures, squats and lying on the floor beside furniture only.",
         "",

@@ -5,7 +5,7 @@
         [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors]
 
 With ``--furniture`` a ``--room-fraction`` of the training windows (chosen by their seed, so the
-same windows every epoch) get a deterministic synthetic room from ``scenemi.rooms``; the others
+same windows every epoch) get a deterministic synthetic room from ``scenemi.data.rooms``; the others
 train without scene, which also teaches the unconditional branch used by guidance.
 """
 from __future__ import annotations
@@ -16,8 +16,8 @@ from pathlib import Path
 
 import torch
 
-from scenemi.corpus import CorpusWindows, corpus_stats
-from scenemi.train import TRAIN_PRESETS, train
+from scenemi.data.corpus import CorpusWindows, corpus_stats
+from scenemi.model.train import TRAIN_PRESETS, train
 
 
 def main() -> None:
@@ -45,7 +45,7 @@ def main() -> None:
 
     scene_fn = None
     if args.furniture:
-        from scenemi.rooms import FurnitureLibrary, room_scene_fn
+        from scenemi.data.rooms import FurnitureLibrary, room_scene_fn
 
         rooms = room_scene_fn(FurnitureLibrary.open(args.furniture))
         cut = int(args.room_fraction * 2**32)

@@ -37,7 +37,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from scenemi.skeleton import JOINT_NAMES, NUM_JOINTS
+from scenemi.core.skeleton import JOINT_NAMES, NUM_JOINTS
 
 #: The 33 BlazePose landmarks, in MediaPipe's order.
 LANDMARK_NAMES: tuple[str, ...] = (

@@ -59,7 +59,7 @@ from pipeline.logging import get_logger, progress
 from pipeline.paths import IMAGE_EXTENSIONS, frame_name
 from scenemi import __version__
 from scenemi.errors import InputError
-from scenemi.io.atomic import discard_dir, publish_dir, temp_dir_for, write_json
+from scenemi.core.io.atomic import discard_dir, publish_dir, temp_dir_for, write_json
 
 PRODUCER = "stages.frames"
 #: Relative tolerance within which a source counts as "at the target rate".

@@ -20,7 +20,7 @@ Scale: BlazePose's metric landmarks give nearly every adult a 1.6 m skeleton, so
 the camera (and with it the world's scale downstream) is off by the subject's size ratio. With
 ``cfg['subject_height_m']`` (a known stature) the landmarks, the translations and the skeleton
 are all scaled by the factor that gives the skeleton that height
-(:meth:`scenemi.skeleton.Skeleton.scale_for_height`); the projections are unchanged.
+(:meth:`scenemi.core.skeleton.Skeleton.scale_for_height`); the projections are unchanged.
 
 A frame is invalid (``valid = False``, NaN in landmarks.npz) when BlazePose finds no person
 (nothing above the confidence threshold), when fewer than ``MIN_VISIBLE`` landmarks are visible,
@@ -28,8 +28,8 @@ or when PnP finds no pose in front of the camera: never invented. With persons i
 ``max(MIN_VALID_FRAMES, MIN_VALID_FRACTION * n)`` frames the stage fails with an
 :class:`~scenemi.errors.InputError` ("no person found ...") and writes nothing.
 
-Motion: :func:`scenemi.ik.fit_skeleton` on the valid frames' camera-frame joints, then
-:func:`scenemi.ik.inverse_kinematics`; invalid frames get a copy of the nearest valid frame's
+Motion: :func:`scenemi.core.ik.fit_skeleton` on the valid frames' camera-frame joints, then
+:func:`scenemi.core.ik.inverse_kinematics`; invalid frames get a copy of the nearest valid frame's
 pose only so the motion arrays stay finite (``valid`` says which). Written with ``meta.frame =
 "camera"`` at the frames' rate (``video.json`` ``fps``; one pose per extracted frame: the
 ``raw_motion`` stage puts it on the 30 fps grid).
@@ -46,7 +46,7 @@ Outputs:
   of the FITTED joints against ``joints_2d`` (over the joints with visibility >= 0.5, all joints
   when fewer than 3 are), ``crop_box`` (T,4) (the crop BlazePose saw, the full image when none),
   ``valid`` (T,), ``frame_times`` (T,), ``meta`` (JSON: model, K, counts, errors, body height).
-- ``hmr/motion_cam.npz``: the motion file format (:mod:`scenemi.motion`), camera frame.
+- ``hmr/motion_cam.npz``: the motion file format (:mod:`scenemi.core.motion`), camera frame.
 - ``hmr/overlay.mp4``: the video with the fitted skeleton projected (the person's left side
   orange, right side blue, centre green; the BlazePose-mapped joints as small white rings;
   "no person" on invalid frames), H.264 through ``ffmpeg`` when it is on PATH, else OpenCV mp4v.
@@ -70,10 +70,10 @@ from pipeline.logging import get_logger, progress
 from pipeline.paths import frame_name
 from scenemi import __version__
 from scenemi.errors import InputError
-from scenemi.ik import fit_skeleton, inverse_kinematics
-from scenemi.io.atomic import atomic_path, write_npz
-from scenemi.motion import Motion, save_motion
-from scenemi.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
+from scenemi.core.ik import fit_skeleton, inverse_kinematics
+from scenemi.core.io.atomic import atomic_path, write_npz
+from scenemi.core.motion import Motion, save_motion
+from scenemi.core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
 from . import blazepose as bp
 from . import geometry as geo

@@ -20,8 +20,8 @@ import numpy as np
 
 from pipeline.formats import read_video_json
 from scenemi.errors import InputError
-from scenemi.motion import Motion, load_motion, save_motion
-from scenemi.retarget import export_bvh
+from scenemi.core.motion import Motion, load_motion, save_motion
+from scenemi.core.retarget import export_bvh
 
 GRID_FPS = 30.0
 

@@ -62,7 +62,7 @@ from pipeline.logging import get_logger, progress
 from pipeline.paths import frame_name
 from scenemi import __version__
 from scenemi.errors import InputError
-from scenemi.io.atomic import discard_dir, publish_dir, temp_dir_for, write_json
+from scenemi.core.io.atomic import discard_dir, publish_dir, temp_dir_for, write_json
 
 PRODUCER = "stages.segment"
 METHOD = "max(mediapipe selfie_segmentation landscape, mediapipe pose segmentation mask)"

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
 
-from scenemi import rotations as r
-from scenemi.baselines import interpolate, noisy_keys
+from scenemi.core import rotations as r
+from scenemi.model.baselines import interpolate, noisy_keys
 from scenemi.errors import InputError
-from scenemi.motion import Motion
-from scenemi.skeleton import NUM_JOINTS, Skeleton
+from scenemi.core.motion import Motion
+from scenemi.core.skeleton import NUM_JOINTS, Skeleton
 
 
 def motion(rng, T=31):

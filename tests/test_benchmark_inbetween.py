@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from helpers import load_script
 
-from scenemi.motion import Motion
-from scenemi.skeleton import Skeleton
+from scenemi.core.motion import Motion
+from scenemi.core.skeleton import Skeleton
 
 
 @pytest.fixture(scope="module")

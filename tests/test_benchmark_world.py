@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from helpers import load_script
 
-from scenemi.motion import save_motion
-from scenemi.rotations import axis_angle_to_matrix
-from scenemi.synthetic import synthetic_motion
+from scenemi.core.motion import save_motion
+from scenemi.core.rotations import axis_angle_to_matrix
+from scenemi.data.synthetic import synthetic_motion
 from stages.raw_motion import to_world
 
 N = 60
@@ -100,7 +100,7 @@ def test_failed_clip_shows_its_log_line_and_compare(bench, tmp_path):
 
 def test_known_statures_are_the_true_skeletons_heights(bench, tmp_path):
     clip, _, truth = fake_clip(tmp_path, moving=False)
-    from scenemi.motion import load_motion
+    from scenemi.core.motion import load_motion
 
     got = bench.true_statures({clip: truth / "walk.mp4", "nomotion": truth / "x.mp4"}, truth)
     assert got == {clip: pytest.approx(load_motion(truth / f"{clip}.motion.npz").skeleton.height(), abs=1e-4)}

@@ -8,8 +8,8 @@ import subprocess
 import numpy as np
 import pytest
 
-from scenemi import retarget as rt
-from scenemi.skeleton import JOINT_NAMES
+from scenemi.core import retarget as rt
+from scenemi.core.skeleton import JOINT_NAMES
 
 BLENDER = shutil.which("blender")
 

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from scenemi import rotations as rot
-from scenemi.body import DEFAULT_ASSET, BodyModel
+from scenemi.core import rotations as rot
+from scenemi.core.body import DEFAULT_ASSET, BodyModel
 from scenemi.errors import InputError
-from scenemi.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics
+from scenemi.core.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, Skeleton, forward_kinematics
 
 ROOT = Path(__file__).resolve().parents[1]
 ASSETS = ROOT / "scenemi" / "assets"

@@ -11,7 +11,7 @@ import pytest
 
 from pipeline.paths import frame_name
 from scenemi.errors import InputError
-from scenemi.skeleton import JOINT_INDEX, Skeleton
+from scenemi.core.skeleton import JOINT_INDEX, Skeleton
 from stages import calibrate, geometry as geo
 
 W, H = 640, 480

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from scenemi.skeleton import JOINT_INDEX
+from scenemi.core.skeleton import JOINT_INDEX
 from stages import calibrate, geometry as geo
 from stages.calibrate import motion, sfm, stage, world
 from test_calibrate import CAM_C, CAM_R, walking_person, write_frames
@@ -297,8 +297,8 @@ def _tracking_shot_inputs(tmp_path):
     1.4 m high) with its stage inputs; the landmarks are the true joints plus 1 cm of noise."""
     from pathlib import Path
 
-    from scenemi import render
-    from scenemi.retarget import import_motion
+    from scenemi.data import render
+    from scenemi.core.retarget import import_motion
 
     w, h, T = 320, 180, 60
     m = import_motion(str(Path(__file__).parent / "fixtures" / "mocap" / "bandai_walk_angry_143.bvh")).slice(0, T)

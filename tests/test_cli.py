@@ -6,7 +6,7 @@ from pathlib import Path
 import trimesh
 
 from pipeline.cli import main
-from scenemi.motion import load_motion
+from scenemi.core.motion import load_motion
 
 MOCAP = Path(__file__).parent / "fixtures" / "mocap"
 

@@ -1,4 +1,4 @@
-"""The training corpus builder (scenemi.corpus) on the mocap fixtures laid out like the real root."""
+"""The training corpus builder (scenemi.data.corpus) on the mocap fixtures laid out like the real root."""
 from __future__ import annotations
 
 import json
@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from scenemi import corpus as C
+from scenemi.data import corpus as C
 from scenemi.errors import InputError
-from scenemi.motion import load_motion
-from scenemi.scene import Scene
-from scenemi.skeleton import MIRROR
-from scenemi.train import ITEM_KEYS, compute_stats
+from scenemi.core.motion import load_motion
+from scenemi.core.scene import Scene
+from scenemi.core.skeleton import MIRROR
+from scenemi.model.train import ITEM_KEYS, compute_stats
 
 MOCAP = Path(__file__).parent / "fixtures" / "mocap"
 W, S = 21, 10                                   # small windows: several out of the 1-s fixtures

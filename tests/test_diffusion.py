@@ -4,7 +4,7 @@ import math
 import pytest
 import torch
 
-from scenemi.diffusion import CosineSchedule, DDIMSampler, cosine_alphas_cumprod, respaced_timesteps
+from scenemi.model.diffusion import CosineSchedule, DDIMSampler, cosine_alphas_cumprod, respaced_timesteps
 
 
 @pytest.fixture(scope="module")

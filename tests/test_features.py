@@ -1,8 +1,8 @@
 import numpy as np
 
-from scenemi import features as F
-from scenemi import rotations as r
-from scenemi.skeleton import JOINT_INDEX, MIRROR, NUM_JOINTS, Skeleton, fk_numpy
+from scenemi.core import features as F
+from scenemi.core import rotations as r
+from scenemi.core.skeleton import JOINT_INDEX, MIRROR, NUM_JOINTS, Skeleton, fk_numpy
 
 
 def motion(rng, T=40):

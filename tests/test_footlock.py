@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from scenemi import footlock as F
-from scenemi.motion import Motion
-from scenemi.retarget import import_motion
-from scenemi.skeleton import FOOT_JOINTS, forward_kinematics
+from scenemi.model import footlock as F
+from scenemi.core.motion import Motion
+from scenemi.core.retarget import import_motion
+from scenemi.core.skeleton import FOOT_JOINTS, forward_kinematics
 
 FIXTURES = Path(__file__).parent / "fixtures"
 LEG_JOINTS = {1, 2, 4, 5, 7, 8, 10, 11}

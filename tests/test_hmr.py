@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from scenemi.errors import InputError
-from scenemi.motion import REQUIRED_KEYS, load_motion
-from scenemi.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS
+from scenemi.core.motion import REQUIRED_KEYS, load_motion
+from scenemi.core.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS
 from stages import blazepose as bp
 from helpers import astronaut, make_clip
 from stages import geometry, hmr

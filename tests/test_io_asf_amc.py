@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from scenemi.errors import InputError
-from scenemi.io.asf_amc import asf_amc_global, read_amc, read_asf
+from scenemi.core.io.asf_amc import asf_amc_global, read_amc, read_asf
 
 FIX = Path(__file__).parent / "fixtures" / "mocap"
 ASF_PATH = FIX / "hdm05_bd.asf"

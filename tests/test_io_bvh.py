@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from scenemi.errors import InputError
-from scenemi.io import bvh as bvh_mod
-from scenemi.io.bvh import bvh_global, end_site_positions, local_transforms, read_bvh, write_bvh
-from scenemi.rotations import axis_angle_to_matrix
+from scenemi.core.io import bvh as bvh_mod
+from scenemi.core.io.bvh import bvh_global, end_site_positions, local_transforms, read_bvh, write_bvh
+from scenemi.core.rotations import axis_angle_to_matrix
 
 FIX = Path(__file__).parent / "fixtures" / "mocap"
 BANDAI = FIX / "bandai_walk_excerpt.bvh"

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from scenemi import metrics as M
+from scenemi.core import metrics as M
 from scenemi.errors import InputError
-from scenemi.scene import Scene, load_scene
-from scenemi.skeleton import ANKLE_JOINTS, FOOT_JOINTS
+from scenemi.core.scene import Scene, load_scene
+from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS
 
 T, FPS = 60, 30.0
 t = np.arange(T) / FPS

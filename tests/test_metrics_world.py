@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from scenemi import metrics as M
+from scenemi.core import metrics as M
 from scenemi.errors import InputError
-from scenemi.rotations import axis_angle_to_matrix
-from scenemi.skeleton import FOOT_JOINTS, JOINT_INDEX
+from scenemi.core.rotations import axis_angle_to_matrix
+from scenemi.core.skeleton import FOOT_JOINTS, JOINT_INDEX
 
 FPS = 30.0
 HEAD = JOINT_INDEX["head"]

@@ -7,15 +7,15 @@ import torch
 import trimesh
 
 import scenemi
-from scenemi.checkpoint import (FORMAT, ModelBundle, Stats, compare_configs, export_safetensors, load_model,
+from scenemi.model.checkpoint import (FORMAT, ModelBundle, Stats, compare_configs, export_safetensors, load_model,
                                 save_checkpoint)
 from scenemi.errors import InputError
-from scenemi.motion import Motion
-from scenemi.nn import CONFIGS, ModelConfig, SceneMIDenoiser, key_interpolation, parameter_counts
-from scenemi.sampler import WindowBatch, guided_x0, inbetween, plan_windows, sample_windows
-from scenemi.scene import Scene
-from scenemi.scene_features import NO_SCENE_MESSAGE
-from scenemi.synthetic import synthetic_motion
+from scenemi.core.motion import Motion
+from scenemi.model.nn import CONFIGS, ModelConfig, SceneMIDenoiser, key_interpolation, parameter_counts
+from scenemi.model.sampler import WindowBatch, guided_x0, inbetween, plan_windows, sample_windows
+from scenemi.core.scene import Scene
+from scenemi.model.scene_features import NO_SCENE_MESSAGE
+from scenemi.data.synthetic import synthetic_motion
 
 TINY = CONFIGS["tiny"]
 
@@ -165,7 +165,7 @@ def test_t_star_zero_meets_clean_keys_exactly(bundle, clip):
     np.testing.assert_array_equal(out.transl[keys], clip.transl[keys])
     np.testing.assert_allclose(out.joints[keys], clip.joints[keys], atol=1e-12)
     # rotations and positions agree: joints are FK of the result's rotations on the subject skeleton
-    from scenemi.skeleton import fk_numpy
+    from scenemi.core.skeleton import fk_numpy
 
     np.testing.assert_allclose(out.joints, fk_numpy(out.local_rotmats, out.transl, clip.skeleton), atol=1e-12)
     # with T* = 20 the interior keys are denoised freely at the end; the pinned ends stay exact
@@ -218,7 +218,7 @@ def test_bad_input(bundle, clip, monkeypatch):
     with pytest.raises(InputError, match="t_star"):
         inbetween(clip, [0, 60], model=bundle, t_star=1000)
     monkeypatch.delenv("SCENEMI_CHECKPOINT", raising=False)
-    monkeypatch.setattr("scenemi.checkpoint.SHIPPED_CHECKPOINT", scenemi.body.ASSET_DIR / "absent.safetensors")
+    monkeypatch.setattr("scenemi.model.checkpoint.SHIPPED_CHECKPOINT", scenemi.core.body.ASSET_DIR / "absent.safetensors")
     with pytest.raises(InputError, match="no SceneMI model"):
         inbetween(clip, [0, 60])
     with pytest.raises(InputError, match="checkpoint not found"):

@@ -3,10 +3,10 @@ import json
 import numpy as np
 import pytest
 
-from scenemi import rotations as r
+from scenemi.core import rotations as r
 from scenemi.errors import InputError
-from scenemi.motion import Motion, load_motion, save_motion
-from scenemi.skeleton import NUM_JOINTS, Skeleton
+from scenemi.core.motion import Motion, load_motion, save_motion
+from scenemi.core.skeleton import NUM_JOINTS, Skeleton
 from stages import raw_motion
 
 

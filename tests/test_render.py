@@ -1,4 +1,4 @@
-"""The ground-truth renderer (scenemi.render): projection, per-frame cameras, camera paths,
+"""The ground-truth renderer (scenemi.data.render): projection, per-frame cameras, camera paths,
 textures and the ground-truth files. Tiny images (160x90) and a few frames: seconds in all."""
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from scenemi import render
-from scenemi.motion import Motion, load_motion
-from scenemi.retarget import import_motion
-from scenemi.skeleton import JOINT_NAMES, Skeleton
+from scenemi.data import render
+from scenemi.core.motion import Motion, load_motion
+from scenemi.core.retarget import import_motion
+from scenemi.core.skeleton import JOINT_NAMES, Skeleton
 
 W, H = 160, 90
 K = render.intrinsics(W, H, 60.0)

@@ -4,13 +4,13 @@ import json
 import numpy as np
 import pytest
 
-from scenemi import retarget as rt
-from scenemi.body import BodyModel
+from scenemi.core import retarget as rt
+from scenemi.core.body import BodyModel
 from scenemi.errors import InputError
-from scenemi.io.asf_amc import asf_amc_global, read_amc, read_asf
-from scenemi.io.bvh import bvh_global, read_bvh
-from scenemi.motion import load_motion, save_motion
-from scenemi.skeleton import JOINT_INDEX, JOINT_NAMES
+from scenemi.core.io.asf_amc import asf_amc_global, read_amc, read_asf
+from scenemi.core.io.bvh import bvh_global, read_bvh
+from scenemi.core.motion import load_motion, save_motion
+from scenemi.core.skeleton import JOINT_INDEX, JOINT_NAMES
 
 SHARED = ["l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle",
           "l_shoulder", "r_shoulder", "l_elbow", "r_elbow", "l_wrist", "r_wrist"]

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from scenemi.body import BodyModel
+from scenemi.core.body import BodyModel
 from scenemi.errors import InputError
-from scenemi.metrics import collision
-from scenemi.retarget import import_motion
-from scenemi.rooms import (OBJ_TO_OBJECT, FurnitureLibrary, RoomSpec, _odd_edges, render_room, room_scene_fn,
+from scenemi.core.metrics import collision
+from scenemi.core.retarget import import_motion
+from scenemi.data.rooms import (OBJ_TO_OBJECT, FurnitureLibrary, RoomSpec, _odd_edges, render_room, room_scene_fn,
                            synthesize_room, synthetic_sit_motion)
-from scenemi.scene import Scene
+from scenemi.core.scene import Scene
 
 FIX = Path(__file__).parent / "fixtures" / "mocap"
 

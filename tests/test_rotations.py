@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenemi import rotations as r
+from scenemi.core import rotations as r
 
 
 def random_rotmats(rng, n):

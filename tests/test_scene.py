@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 from scenemi.errors import InputError
-from scenemi.scene import Scene, load_scene
+from scenemi.core.scene import Scene, load_scene
 
 CENTRE = np.array([1.0, 2.0, 0.5])
 

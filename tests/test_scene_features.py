@@ -5,12 +5,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from scenemi.body import BodyModel
-from scenemi.features import canonical_transform
-from scenemi.scene import Scene
-from scenemi.scene_features import (GRID_SHAPE, NO_SCENE_MESSAGE, bps_features, cell_centres, occupancy_grid,
+from scenemi.core.body import BodyModel
+from scenemi.core.features import canonical_transform
+from scenemi.core.scene import Scene
+from scenemi.model.scene_features import (GRID_SHAPE, NO_SCENE_MESSAGE, bps_features, cell_centres, occupancy_grid,
                                     window_scene_features)
-from scenemi.synthetic import synthetic_motion
+from scenemi.data.synthetic import synthetic_motion
 
 # a box in the canonical frame whose faces lie on planes through cell centres, so every centre is
 # either on a face (distance 0) or at least 0.1 m from it: no centre is near the 0.05 m threshold

@@ -5,11 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenemi import metrics as M
-from scenemi import seams as S
-from scenemi.motion import Motion
-from scenemi.retarget import import_motion
-from scenemi.rotations import axis_angle_to_matrix
+from scenemi.core import metrics as M
+from scenemi.model import seams as S
+from scenemi.core.motion import Motion
+from scenemi.core.retarget import import_motion
+from scenemi.core.rotations import axis_angle_to_matrix
 
 FIXTURES = Path(__file__).parent / "fixtures"
 KEYS = np.arange(0, 121, 15)

@@ -6,15 +6,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from scenemi import metrics as M
-from scenemi.baselines import interpolate, noisy_keys
-from scenemi.body import ASSET_DIR
-from scenemi.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_checkpoint, load_model, training_history
-from scenemi.retarget import import_motion
-from scenemi.footlock import detect_plants, foot_lock_motion
-from scenemi.sampler import inbetween
-from scenemi.seams import smooth_seams_motion
-from scenemi.skeleton import FOOT_JOINTS
+from scenemi.core import metrics as M
+from scenemi.model.baselines import interpolate, noisy_keys
+from scenemi.core.body import ASSET_DIR
+from scenemi.model.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_checkpoint, load_model, training_history
+from scenemi.core.retarget import import_motion
+from scenemi.model.footlock import detect_plants, foot_lock_motion
+from scenemi.model.sampler import inbetween
+from scenemi.model.seams import smooth_seams_motion
+from scenemi.core.skeleton import FOOT_JOINTS
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
@@ -93,7 +93,7 @@ def test_seam_smoothing_and_foot_lock_are_the_default_post_processes(shipped, wa
 def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
     import argparse
 
-    from scenemi.cli_model import add_sample_parser
+    from scenemi.model.cli_model import add_sample_parser
 
     monkeypatch.delenv("SCENEMI_CHECKPOINT", raising=False)
     p = argparse.ArgumentParser(prog="scenemi")

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 import torch
 
-from scenemi import rotations as r
+from scenemi.core import rotations as r
 from scenemi.errors import InputError
-from scenemi.ik import fit_skeleton, inverse_kinematics
-from scenemi.skeleton import (JOINT_INDEX, JOINT_NAMES, MIRROR, NUM_JOINTS, PARENTS, Skeleton,
+from scenemi.core.ik import fit_skeleton, inverse_kinematics
+from scenemi.core.skeleton import (JOINT_INDEX, JOINT_NAMES, MIRROR, NUM_JOINTS, PARENTS, Skeleton,
                               fk_numpy, forward_kinematics)
 
 

@@ -8,17 +8,17 @@ import pytest
 import torch
 import trimesh
 
-from scenemi import rotations as rot
-from scenemi.baselines import interpolate
-from scenemi.checkpoint import STD_FLOOR
-from scenemi.cli_model import add_sample_parser, add_train_parser
+from scenemi.core import rotations as rot
+from scenemi.model.baselines import interpolate
+from scenemi.model.checkpoint import STD_FLOOR
+from scenemi.model.cli_model import add_sample_parser, add_train_parser
 from scenemi.errors import InputError
-from scenemi.features import SL_JOINTS, heading_angle
-from scenemi.motion import save_motion
-from scenemi.sampler import inbetween
-from scenemi.scene import Scene
-from scenemi.synthetic import synthetic_motion
-from scenemi.train import (TRAIN_PRESETS, MotionWindowDataset, collate, compute_stats, decode_batched, perturb_keys,
+from scenemi.core.features import SL_JOINTS, heading_angle
+from scenemi.core.motion import save_motion
+from scenemi.model.sampler import inbetween
+from scenemi.core.scene import Scene
+from scenemi.data.synthetic import synthetic_motion
+from scenemi.model.train import (TRAIN_PRESETS, MotionWindowDataset, collate, compute_stats, decode_batched, perturb_keys,
                            sample_key_masks, train)
 
 
@@ -93,7 +93,7 @@ def test_noisy_keys(clip):
     assert abs(math.degrees(float(ang.mean())) - 2 * math.sqrt(2 / math.pi)) < 0.1
     assert abs(float((trn - tr)[:, 1:-1].std()) - 0.01) < 0.002
     J = xn[..., SL_JOINTS].reshape(1, 121, 22, 3)
-    from scenemi.skeleton import forward_kinematics
+    from scenemi.core.skeleton import forward_kinematics
 
     torch.testing.assert_close(J, forward_kinematics(Rn, trn, off[:, None])[0])    # joints follow by FK
 
@@ -118,8 +118,8 @@ def test_overfit_one_clip_and_reproduce_it(tmp_path, clip):
 
 
 def test_foot_contact_loss():
-    from scenemi.skeleton import ANKLE_JOINTS, FOOT_JOINTS
-    from scenemi.train import foot_contact_loss
+    from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS
+    from scenemi.model.train import foot_contact_loss
 
     N = 10
     gt = torch.zeros(1, N, 22, 3)
@@ -140,7 +140,7 @@ def test_foot_contact_loss():
 
 
 def test_accel_loss():
-    from scenemi.train import accel_loss
+    from scenemi.model.train import accel_loss
 
     N = 12
     t = torch.arange(N, dtype=torch.float32)
@@ -199,7 +199,7 @@ def test_init_starts_from_weights(tmp_path, clip):
     # lr 0: the new run keeps the initial weights exactly (its EMA too); a fresh net would not match
     res = train(ds, None, tc.replace(lr=0.0, warmup_steps=0), tmp_path / "b", init=tmp_path / "a" / "model.safetensors",
                 progress=False, device="cpu")
-    from scenemi.checkpoint import load_checkpoint
+    from scenemi.model.checkpoint import load_checkpoint
 
     a = load_checkpoint(tmp_path / "a" / "model.safetensors")["model"]
     b = load_checkpoint(tmp_path / "b" / "model.safetensors")["model"]
@@ -207,7 +207,7 @@ def test_init_starts_from_weights(tmp_path, clip):
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
     assert res["start_step"] == 0
     # the new run's files carry the first run as stage 1 of their history
-    from scenemi.checkpoint import training_history
+    from scenemi.model.checkpoint import training_history
 
     for f in ("checkpoint.pt", "model.safetensors"):
         hist = training_history(load_checkpoint(tmp_path / "b" / f))

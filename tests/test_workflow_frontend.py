@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from pipeline.paths import Layout
-from scenemi.motion import load_motion
+from scenemi.core.motion import load_motion
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "samples" / "videos" / "cmu_stand.mp4"

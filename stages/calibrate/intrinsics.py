@@ -13,7 +13,7 @@ from pipeline.formats import read_video_json
 from pipeline.logging import get_logger
 from scenemi import __version__
 from scenemi.errors import InputError
-from scenemi.io.atomic import atomic_path, write_json
+from scenemi.core.io.atomic import atomic_path, write_json
 
 from .. import geometry as geo
 from .inputs import _frame_paths, _load_gray, _mask_paths, _read_json, _spread_indices

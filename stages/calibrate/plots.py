@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenemi.io.atomic import atomic_path
-from scenemi.metrics import smooth_path
+from scenemi.core.io.atomic import atomic_path
+from scenemi.core.metrics import smooth_path
 
 from .. import geometry as geo
 

@@ -30,9 +30,9 @@ from pipeline.formats import read_video_json
 from pipeline.logging import get_logger
 from scenemi import __version__
 from scenemi.errors import InputError
-from scenemi.io.atomic import write_json
-from scenemi.metrics import PATH_SMOOTH_S, smooth_path
-from scenemi.skeleton import JOINT_INDEX
+from scenemi.core.io.atomic import write_json
+from scenemi.core.metrics import PATH_SMOOTH_S, smooth_path
+from scenemi.core.skeleton import JOINT_INDEX
 
 from .. import geometry as geo
 from ..geometry import select_contact_points
@@ -68,7 +68,7 @@ def _rotation_only(R: np.ndarray) -> np.ndarray:
 
 
 def _smooth_speed(x: np.ndarray, valid: np.ndarray, fps: float) -> float | None:
-    """Median speed (m/s) of a path (T, 3) smoothed as :func:`scenemi.metrics.smooth_path` does
+    """Median speed (m/s) of a path (T, 3) smoothed as :func:`scenemi.core.metrics.smooth_path` does
     (0.5 s); None with too few valid frames for the window."""
     ok = np.asarray(valid, bool) & np.isfinite(x).all(1)
     if ok.sum() < round(PATH_SMOOTH_S * fps) + 2:

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from scenemi.errors import InputError
-from scenemi.metrics import head_above_toes
-from scenemi.skeleton import ANKLE_HEIGHT, JOINT_INDEX, Skeleton
+from scenemi.core.metrics import head_above_toes
+from scenemi.core.skeleton import ANKLE_HEIGHT, JOINT_INDEX, Skeleton
 
 from .. import geometry as geo
 

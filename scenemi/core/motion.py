@@ -8,11 +8,11 @@ File format (``.npz``, one place: :func:`save_motion` / :func:`load_motion`):
 ==============  ============  =====================================================
 key             shape         meaning
 ==============  ============  =====================================================
-transl          (T, 3)        pelvis joint position (see ``scenemi.skeleton`` on SMPL's J0)
+transl          (T, 3)        pelvis joint position (see ``scenemi.core.skeleton`` on SMPL's J0)
 global_orient   (T, 3)        axis-angle, canonical (SMPL rest frame) -> world
 body_pose       (T, 21, 3)    axis-angle local rotations of joints 1..21 (SMPL order)
 joints          (T, 22, 3)    world joint positions (FK of the above)
-shape           (7,)          shape feature b (:func:`scenemi.features.shape_feature`)
+shape           (7,)          shape feature b (:func:`scenemi.core.features.shape_feature`)
 offsets         (22, 3)       the subject skeleton's rest offsets (canonical frame)
 fps             ()            frames per second
 valid           (T,)          bool; frames with no observation are False
@@ -27,11 +27,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import __version__
-from . import rotations as rot
-from .errors import InputError
-from .io.atomic import write_npz
-from .skeleton import NUM_JOINTS, Skeleton, fk_numpy
+from scenemi import __version__
+from scenemi.core import rotations as rot
+from scenemi.errors import InputError
+from scenemi.core.io.atomic import write_npz
+from scenemi.core.skeleton import NUM_JOINTS, Skeleton, fk_numpy
 
 REQUIRED_KEYS = ("transl", "global_orient", "body_pose", "joints", "shape", "fps", "valid", "meta")
 
@@ -76,7 +76,7 @@ class Motion:
     @classmethod
     def from_joints(cls, joints, skeleton: Skeleton | None = None, **kw) -> "Motion":
         """Positions-only motion -> full motion by IK (subject bone lengths by default)."""
-        from .ik import bone_lengths_from_joints, inverse_kinematics
+        from scenemi.core.ik import bone_lengths_from_joints, inverse_kinematics
 
         if skeleton is None:
             skeleton = Skeleton.from_bone_lengths(bone_lengths_from_joints(joints))
@@ -89,7 +89,7 @@ class Motion:
 
 
 def save_motion(path: str | os.PathLike, motion: Motion, producer: str = "scenemi", **extra_meta) -> None:
-    from .features import shape_feature
+    from scenemi.core.features import shape_feature
 
     aa = motion.axis_angle
     meta = {"frame": "world", "units": "m", "up": "z", "fps": float(motion.fps), "producer": producer,
@@ -112,7 +112,7 @@ def save_motion(path: str | os.PathLike, motion: Motion, producer: str = "scenem
 
 def load_motion(path: str | os.PathLike) -> Motion:
     """Read a motion ``.npz``; a file without ``offsets`` gets the skeleton fitted to its joints."""
-    from .ik import bone_lengths_from_joints
+    from scenemi.core.ik import bone_lengths_from_joints
 
     if not os.path.exists(path):
         raise InputError(path, "no such file")

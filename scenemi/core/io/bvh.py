@@ -8,7 +8,7 @@ Conventions
   and the root has parent ``-1``.
 * Rotations act on column vectors. A joint's rotation channels are *intrinsic* in the listed
   order: ``Zrotation Xrotation Yrotation`` gives ``R = Rz @ Rx @ Ry``. Angles are degrees in
-  the file, radians nowhere outside :mod:`scenemi.rotations`.
+  the file, radians nowhere outside :mod:`scenemi.core.rotations`.
 * The local transform of a joint is a translation then its rotation. The translation is the
   joint's ``OFFSET``, except that position channels, where a joint has them, *replace* the
   matching offset component (this is how the Bandai Namco files use position channels on
@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from scenemi.errors import InputError
-from scenemi.io import read_text
-from scenemi.io.atomic import write_text
-from scenemi.rotations import euler_to_matrix, matrix_to_euler
+from scenemi.core.io import read_text
+from scenemi.core.io.atomic import write_text
+from scenemi.core.rotations import euler_to_matrix, matrix_to_euler
 
 __all__ = ["BVH", "read_bvh", "bvh_global", "end_site_positions", "write_bvh", "CHANNEL_NAMES"]
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import InputError
-from .skeleton import ANKLE_JOINTS, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
+from scenemi.errors import InputError
+from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS
 
 __all__ = [
     "CONSTANTS", "foot_skating", "foot_skating_prox", "accel", "jerk", "mpje", "mpje_key",
@@ -286,7 +286,7 @@ def collision(vertices, scene, tol: float = COLLISION_TOL, contact_dist: float =
     """Body-scene collision and contact for one sequence.
 
     ``vertices`` (T, V, 3) are body surface points (mesh vertices) in the world; ``scene`` a
-    :class:`scenemi.scene.Scene`. All T * V points are queried at once (the scene chunks).
+    :class:`scenemi.core.scene.Scene`. All T * V points are queried at once (the scene chunks).
 
     * ``collision_frame_ratio``: fraction of (valid) frames with some point at sdf < -``tol``.
     * ``penetration_max``: max over (valid) frames of the frame's deepest penetration,

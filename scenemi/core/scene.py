@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from scenemi.errors import InputError
 
 __all__ = ["Scene", "load_scene", "MESH_EXTENSIONS", "QUERY_CHUNK"]
 

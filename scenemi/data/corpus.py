@@ -1,10 +1,10 @@
 """The training corpus: public mocap -> SMPL-22 clips, a fixed split, windows for SceneMI.
 
 **Layout.** ``build_corpus(root, out_dir)`` finds every BVH and every AMC (with the ASF beside it)
-under ``root`` (:func:`discover_mocap`), imports each with :func:`scenemi.retarget.import_motion`
+under ``root`` (:func:`discover_mocap`), imports each with :func:`scenemi.core.retarget.import_motion`
 (SMPL-22, 30 fps, metres, z up, grounded) and writes::
 
-    out_dir/clips/<clip_id>.npz   one motion file per clip (scenemi.motion format); its meta adds
+    out_dir/clips/<clip_id>.npz   one motion file per clip (scenemi.core.motion format); its meta adds
                                   clip_id, dataset, licence, split, source_file (relative to root)
     out_dir/corpus.json           clips (id, dataset, split, frames, seconds, ...), totals per split
                                   and per dataset, windows per split, failures, build parameters
@@ -24,9 +24,9 @@ the clip's split. The split of the reference corpus is written down in ``assets/
 window datasets *skip* them (no padding: the losses have no per-frame mask, and a padded tail
 would teach the model frozen poses). ``corpus.json`` counts them per split.
 
-**Windows** (:class:`CorpusWindows`): a :class:`scenemi.train.MotionWindowDataset` over the clips
+**Windows** (:class:`CorpusWindows`): a :class:`scenemi.model.train.MotionWindowDataset` over the clips
 of a split, plus their left/right mirror images (the whole clip mirrored with
-:func:`scenemi.features.mirror`, then cut), and optionally a synthetic scene per window from
+:func:`scenemi.core.features.mirror`, then cut), and optionally a synthetic scene per window from
 ``scene_fn(window_motion, seed)``.
 
 **Re-running** reuses a clip file when its source (and ASF) size and mtime, the frame rate, the
@@ -47,14 +47,14 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from . import __version__
-from .body import ASSET_DIR
-from .errors import InputError
-from .features import mirror as mirror_motion
-from .io.atomic import write_json
-from .motion import Motion, load_motion, save_motion
-from .scene import Scene
-from .train import MotionWindowDataset, compute_stats
+from scenemi import __version__
+from scenemi.core.body import ASSET_DIR
+from scenemi.errors import InputError
+from scenemi.core.features import mirror as mirror_motion
+from scenemi.core.io.atomic import write_json
+from scenemi.core.motion import Motion, load_motion, save_motion
+from scenemi.core.scene import Scene
+from scenemi.model.train import MotionWindowDataset, compute_stats
 
 _log = logging.getLogger("scenemi")
 
@@ -320,7 +320,7 @@ def build_corpus(root, out_dir, fps: float = 30, window: int = 121, stride: int 
                 if not isinstance(e, InputError):
                     _log.debug("corpus: %s", src.rel, exc_info=True)
                 continue
-            save_motion(clip_file, motion, producer="scenemi.corpus", clip_id=src.clip_id, dataset=src.dataset,
+            save_motion(clip_file, motion, producer="scenemi.data.corpus", clip_id=src.clip_id, dataset=src.dataset,
                         licence=src.licence, split=split, source_file=src.rel, source_asf=src.asf_rel)
             valid = motion.valid
             n_imported += 1
@@ -363,7 +363,7 @@ def build_corpus(root, out_dir, fps: float = 30, window: int = 121, stride: int 
 
 
 def _import(src: ClipSource, fps: float) -> Motion:
-    from .retarget import import_motion
+    from scenemi.core.retarget import import_motion
 
     motion = import_motion(src.path, asf=src.asf, fps=fps)
     if len(motion) == 0:
@@ -407,7 +407,7 @@ def load_corpus(out_dir, split="train") -> list[Motion]:
 
 
 class CorpusWindows(MotionWindowDataset):
-    """The windows of a corpus split, for :func:`scenemi.train.train`.
+    """The windows of a corpus split, for :func:`scenemi.model.train.train`.
 
     Args:
         out_dir: a folder made by :func:`build_corpus`.
@@ -477,7 +477,7 @@ class CorpusWindows(MotionWindowDataset):
         w.meta.update(clip_id=cid, window_start=s, mirrored=mirrored)
         scene = self.scene_fn(w, window_seed(cid, s, mirrored))
         if scene is not None and not isinstance(scene, Scene):
-            raise TypeError(f"scene_fn must return a scenemi.scene.Scene or None, got {type(scene).__name__}")
+            raise TypeError(f"scene_fn must return a scenemi.core.scene.Scene or None, got {type(scene).__name__}")
         self._scenes[key] = scene
         while len(self._scenes) > self.scene_cache:
             self._scenes.popitem(last=False)
@@ -508,11 +508,11 @@ class _Constant:
 # ----------------------------------------------------------------------------------- statistics
 def corpus_stats(out_dir, mirror: bool | None = None, stride: int | None = None, progress: bool = False):
     """Mean / std of the 201-D canonical features over the train windows, via
-    :func:`scenemi.train.compute_stats`: with their mirror images when ``mirror`` (default: the
+    :func:`scenemi.model.train.compute_stats`: with their mirror images when ``mirror`` (default: the
     corpus's build parameter, as the windows are trained). Written to ``out_dir/stats.json``
     (``mean``, ``std`` as :meth:`Stats.to_dict`, plus what they cover); returns the
-    :class:`scenemi.checkpoint.Stats` (for ``scenemi.train.train(..., stats=...)``)."""
-    from .checkpoint import STD_FLOOR
+    :class:`scenemi.model.checkpoint.Stats` (for ``scenemi.model.train.train(..., stats=...)``)."""
+    from scenemi.model.checkpoint import STD_FLOOR
 
     ds = CorpusWindows(out_dir, "train", stride=stride, mirror=mirror)
     stats = compute_stats(_Progress(ds) if progress else ds)

@@ -5,9 +5,9 @@ CC0 Anny/MakeHuman body) is a closed ~4,000-vertex neutral adult in the canonica
 facing +z, left side +x, metres, pelvis joint at the origin), with at most 4 joint influences per
 vertex and 64 anchor vertices spread over the surface by farthest-point sampling.
 
-Posing follows :func:`scenemi.skeleton.forward_kinematics`: ``local_rotmats[..., 0]`` is
+Posing follows :func:`scenemi.core.skeleton.forward_kinematics`: ``local_rotmats[..., 0]`` is
 ``global_orient`` and ``transl`` is the world position of the pelvis joint.  With a subject
-:class:`~scenemi.skeleton.Skeleton` the surface follows the subject's joints: joint ``j`` carries
+:class:`~scenemi.core.skeleton.Skeleton` the surface follows the subject's joints: joint ``j`` carries
 its vertices by ``x -> R_j (x - r_j) + p_j``, with ``(p_j, R_j)`` the subject's posed joint and
 ``r_j`` the mesh's own rest joint.
 """
@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .errors import InputError
-from .skeleton import NUM_JOINTS, PARENTS, Skeleton, forward_kinematics
+from scenemi.errors import InputError
+from scenemi.core.skeleton import NUM_JOINTS, PARENTS, Skeleton, forward_kinematics
 
-ASSET_DIR = Path(__file__).parent / "assets"
+ASSET_DIR = Path(__file__).resolve().parents[1] / "assets"
 DEFAULT_ASSET = ASSET_DIR / "body_smpl22.npz"
 NUM_ANCHORS = 64
 DEFAULT_CHUNK = 256   # frames per step; small chunks stay in cache on a CPU

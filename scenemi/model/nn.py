@@ -36,9 +36,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .body import NUM_ANCHORS
-from .features import FEATURE_DIM, SHAPE_DIM
-from .scene_features import GRID_SHAPE
+from scenemi.core.body import NUM_ANCHORS
+from scenemi.core.features import FEATURE_DIM, SHAPE_DIM
+from scenemi.model.scene_features import GRID_SHAPE
 
 
 KEY_PRIORS = ("none", "lerp")

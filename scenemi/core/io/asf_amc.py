@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from scenemi.errors import InputError
-from scenemi.io import read_text
-from scenemi.rotations import euler_to_matrix
+from scenemi.core.io import read_text
+from scenemi.core.rotations import euler_to_matrix
 
 __all__ = ["ASF", "AMC", "read_asf", "read_amc", "asf_amc_global", "INCH"]
 

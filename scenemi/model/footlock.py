@@ -37,9 +37,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from . import rotations as rot
-from .metrics import _runs  # [start, stop) of each run of True
-from .skeleton import ANKLE_JOINTS, FOOT_JOINTS, JOINT_INDEX, PARENTS, Skeleton, forward_kinematics
+from scenemi.core import rotations as rot
+from scenemi.core.metrics import _runs  # [start, stop) of each run of True
+from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, JOINT_INDEX, PARENTS, Skeleton, forward_kinematics
 
 # knee flexion (radians) below which the IK keeps the knee angle, above which it sets it fully
 STRAIGHT = (math.radians(5.0), math.radians(25.0))
@@ -262,10 +262,10 @@ def foot_lock(local_rotmats: np.ndarray, transl: np.ndarray, skeleton: Skeleton,
 
 
 def foot_lock_motion(motion, cfg: FootLockConfig = DEFAULT):
-    """:func:`foot_lock` on a :class:`scenemi.motion.Motion`; the frames listed in
-    ``meta['exact_frames']`` (as :func:`scenemi.sampler.inbetween` writes them) stay exact. Returns
+    """:func:`foot_lock` on a :class:`scenemi.core.motion.Motion`; the frames listed in
+    ``meta['exact_frames']`` (as :func:`scenemi.model.sampler.inbetween` writes them) stay exact. Returns
     a new Motion whose ``meta['foot_lock']`` holds the thresholds and what was done."""
-    from .motion import Motion
+    from scenemi.core.motion import Motion
 
     exact = np.zeros(len(motion), bool)
     exact[np.asarray(motion.meta.get("exact_frames", []), int)] = True

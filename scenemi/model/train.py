@@ -6,15 +6,15 @@ items are dicts of numpy arrays (see :data:`ITEM_KEYS`):
 ==============  ================  =========================================================
 key             shape / dtype     meaning
 ==============  ================  =========================================================
-x               (N, 201) f32      canonicalised motion features (:mod:`scenemi.features`)
+x               (N, 201) f32      canonicalised motion features (:mod:`scenemi.core.features`)
 offsets         (22, 3) f32       the subject skeleton's rest offsets (for FK in the losses)
 shape           (7,) f32          body-shape feature b
-occupancy       (24, 48, 48) u8   global occupancy grid c_g (:mod:`scenemi.scene_features`)
+occupancy       (24, 48, 48) u8   global occupancy grid c_g (:mod:`scenemi.model.scene_features`)
 bps             (N, 64, 3) f32    BPS offsets at *every* frame (the key mask zeroes them)
 has_scene       () bool           False: no geometry, c_g is always dropped and bps is zero
 ==============  ================  =========================================================
 
-:class:`MotionWindowDataset` cuts 121-frame windows out of :class:`~scenemi.motion.Motion`
+:class:`MotionWindowDataset` cuts 121-frame windows out of :class:`~scenemi.core.motion.Motion`
 objects (with optional scenes), canonicalises each at its first frame and computes the scene
 features once (cached in memory by default).
 
@@ -63,19 +63,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import rotations as rot
-from .checkpoint import (STD_FLOOR, ModelBundle, Stats, compare_configs, export_safetensors, load_checkpoint,
+from scenemi.core import rotations as rot
+from scenemi.model.checkpoint import (STD_FLOOR, ModelBundle, Stats, compare_configs, export_safetensors, load_checkpoint,
                          load_state, prior_stages, save_checkpoint, training_history)
-from .diffusion import CosineSchedule
-from .errors import InputError
-from .features import FEATURE_DIM, SL_JOINTS, SL_LOCAL6D, SL_ROOT6D, SL_TRANSL, canonicalize, encode, shape_feature
-from .io.atomic import write_json
-from .motion import Motion
-from .nn import ModelConfig, SceneMIDenoiser, get_config
-from .scene import Scene
-from .scene_features import bps_features, occupancy_grid, scene_has_geometry
-from .metrics import FOOT_HEIGHT_THRESH, FOOT_SPEED_THRESH
-from .skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, forward_kinematics
+from scenemi.model.diffusion import CosineSchedule
+from scenemi.errors import InputError
+from scenemi.core.features import FEATURE_DIM, SL_JOINTS, SL_LOCAL6D, SL_ROOT6D, SL_TRANSL, canonicalize, encode, shape_feature
+from scenemi.core.io.atomic import write_json
+from scenemi.core.motion import Motion
+from scenemi.model.nn import ModelConfig, SceneMIDenoiser, get_config
+from scenemi.core.scene import Scene
+from scenemi.model.scene_features import bps_features, occupancy_grid, scene_has_geometry
+from scenemi.core.metrics import FOOT_HEIGHT_THRESH, FOOT_SPEED_THRESH
+from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, forward_kinematics
 
 log = logging.getLogger("scenemi")
 
@@ -103,7 +103,7 @@ class MotionWindowDataset(WindowDataset):
             motions shorter than a window are skipped.
         scenes: None, one :class:`Scene` for all motions, or one Scene-or-None per motion.
         cache: keep the computed items in memory (about 0.3 MB a window).
-        signed: passed to :func:`scenemi.scene_features.occupancy_grid`.
+        signed: passed to :func:`scenemi.model.scene_features.occupancy_grid`.
     """
 
     def __init__(self, motions, scenes=None, window: int = 121, stride: int = 30, cache: bool = True,
@@ -149,7 +149,7 @@ class MotionWindowDataset(WindowDataset):
     @property
     def body(self):
         if self._body is None:
-            from .body import BodyModel
+            from scenemi.core.body import BodyModel
 
             self._body = BodyModel.load()
         return self._body
@@ -276,7 +276,7 @@ def sample_key_masks(B: int, N: int, g: torch.Generator, cfg: TrainConfig) -> to
 
 
 def encode_batched(R: torch.Tensor, transl: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
-    """(..., 22, 3, 3), (..., 3), (..., 22, 3) -> (..., 201), the layout of :func:`scenemi.features.encode`."""
+    """(..., 22, 3, 3), (..., 3), (..., 22, 3) -> (..., 201), the layout of :func:`scenemi.core.features.encode`."""
     d6 = rot.matrix_to_rot6d(R)
     return torch.cat([transl, d6[..., 0, :], d6[..., 1:, :].flatten(-2), joints.flatten(-2)], -1)
 

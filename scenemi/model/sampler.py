@@ -11,7 +11,7 @@ windows, for each time step t of the (respaced) schedule, descending:
    x0_hat = w D(x_t', t, m, c_l', b, c_g) + (1 - w) D(x_t', t, m, c_l', b, {}); both passes see
    the keys and the BPS; they run as one batch; the ViT embedding of c_g is computed once per
    window, before the loop. Windows without scene geometry run the unconditional pass only.
-3. The DDIM-style step of :class:`scenemi.diffusion.DDIMSampler` (eta = 0: DDIM; 1000 steps and
+3. The DDIM-style step of :class:`scenemi.model.diffusion.DDIMSampler` (eta = 0: DDIM; 1000 steps and
    eta = 1: the paper's ancestral DDPM sampler).
 4. After the last step the keys that are still imputed at t = 0 (all of them when T* = 0, the
    pinned ends otherwise) are put back, so with T* = 0 the output meets clean keys exactly.
@@ -29,12 +29,12 @@ is canonicalised at its first key (the first frame for k > 0); the result is map
 world frame and its joints are FK of its rotations on the subject skeleton.
 
 **Key seams** (``seam_smoothing``, on by default): the whole result then goes once through the
-key-seam smoothing of :mod:`scenemi.seams` (poses near each key and near the last frame each
+key-seam smoothing of :mod:`scenemi.model.seams` (poses near each key and near the last frame each
 window inherited, ``meta['window_seams']``, smoothed over a few frames, so they do not stand out
 of the network's frames; exact keys stay exact); ``meta['seam_smoothing']`` records it.
 
 **Feet** (``foot_lock``, on by default): then through the foot-contact clean-up of
-:mod:`scenemi.footlock` (planted toes held still by two-bone leg IK; keys met exactly stay
+:mod:`scenemi.model.footlock` (planted toes held still by two-bone leg IK; keys met exactly stay
 exact); ``meta['foot_lock']`` records its thresholds and what it did.
 """
 from __future__ import annotations
@@ -47,20 +47,20 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from . import rotations as rot
-from .checkpoint import ModelBundle, checkpoint_or_default, load_model
-from .diffusion import DDIMSampler
-from .errors import InputError
-from .footlock import DEFAULT as FOOT_LOCK_DEFAULT
-from .footlock import FootLockConfig, foot_lock_motion
-from .features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
-from .motion import Motion
-from .scene import Scene, load_scene
-from .seams import DEFAULT as SEAM_DEFAULT
-from .seams import SeamConfig, smooth_seams_motion
-from .scene_features import NO_SCENE_MESSAGE, bps_features, occupancy_grid, scene_has_geometry
-from .skeleton import NUM_JOINTS, Skeleton, fk_numpy
-from .train import decode_batched, imputation_mask
+from scenemi.core import rotations as rot
+from scenemi.model.checkpoint import ModelBundle, checkpoint_or_default, load_model
+from scenemi.model.diffusion import DDIMSampler
+from scenemi.errors import InputError
+from scenemi.model.footlock import DEFAULT as FOOT_LOCK_DEFAULT
+from scenemi.model.footlock import FootLockConfig, foot_lock_motion
+from scenemi.core.features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
+from scenemi.core.motion import Motion
+from scenemi.core.scene import Scene, load_scene
+from scenemi.model.seams import DEFAULT as SEAM_DEFAULT
+from scenemi.model.seams import SeamConfig, smooth_seams_motion
+from scenemi.model.scene_features import NO_SCENE_MESSAGE, bps_features, occupancy_grid, scene_has_geometry
+from scenemi.core.skeleton import NUM_JOINTS, Skeleton, fk_numpy
+from scenemi.model.train import decode_batched, imputation_mask
 
 log = logging.getLogger("scenemi")
 
@@ -378,7 +378,7 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
     seams = _config(seam_smoothing, SeamConfig, SEAM_DEFAULT)
     lock = _config(foot_lock, FootLockConfig, FOOT_LOCK_DEFAULT)
     if any(scene_has_geometry(s.scene) for s in sequences) and body is None:
-        from .body import BodyModel
+        from scenemi.core.body import BodyModel
 
         body = BodyModel.load()
     states = []
@@ -451,9 +451,9 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         guidance: classifier-free guidance scale w on the global scene (paper: 2.5).
         t_star: T*, keys imputed while t >= T* (default: the model's, 20 for a noise-aware model).
         seed: the result is a deterministic function of the inputs and the seed.
-        seam_smoothing: smooth the poses around each key after sampling (:mod:`scenemi.seams`;
+        seam_smoothing: smooth the poses around each key after sampling (:mod:`scenemi.model.seams`;
             True: its default width, a :class:`SeamConfig`, or False).
-        foot_lock: then clean up foot sliding (:mod:`scenemi.footlock`; True: its
+        foot_lock: then clean up foot sliding (:mod:`scenemi.model.footlock`; True: its
             default thresholds, a :class:`FootLockConfig`, or False for the raw samples).
     Returns:
         a :class:`Motion` of ``length`` frames, world frame; joints are FK of its rotations.

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import rotations as rot
-from .errors import InputError
-from .motion import Motion
+from scenemi.core import rotations as rot
+from scenemi.errors import InputError
+from scenemi.core.motion import Motion
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -45,7 +45,7 @@ def interpolate(motion: Motion, key_indices) -> Motion:
     tr = motion.transl[keys]
     transl = tr[lo] * (1 - w[:, None]) + tr[hi] * w[:, None]
     return Motion(rot.quaternion_to_matrix(qi), transl, motion.skeleton, motion.fps,
-                  meta={**motion.meta, "producer": "scenemi.baselines.interpolate"})
+                  meta={**motion.meta, "producer": "scenemi.model.baselines.interpolate"})
 
 
 def noisy_keys(motion: Motion, key_indices, level: float, seed: int = 0) -> Motion:

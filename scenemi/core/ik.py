@@ -20,9 +20,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from . import rotations as rot
-from .errors import InputError
-from .skeleton import CHILDREN, JOINT_INDEX, NUM_JOINTS, PARENTS, Skeleton
+from scenemi.core import rotations as rot
+from scenemi.errors import InputError
+from scenemi.core.skeleton import CHILDREN, JOINT_INDEX, NUM_JOINTS, PARENTS, Skeleton
 
 # hinge: (joint whose twist is set, child, grandchild, hinge axis in the rest frame)
 _HINGES = {

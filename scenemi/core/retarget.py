@@ -3,7 +3,7 @@
 Retargeting is by joint positions: the source skeleton's global joint positions are mapped onto
 the 22 SMPL joints (a joint the source lacks is a fixed blend of source joints), brought to
 metres and z up, resampled to the target rate, and then solved by our IK on a skeleton fitted to
-the subject (:func:`scenemi.ik.fit_skeleton`): the subject keeps its own bone lengths, so the
+the subject (:func:`scenemi.core.ik.fit_skeleton`): the subject keeps its own bone lengths, so the
 joints both skeletons share stay where the source put them. Last, the motion is grounded: one
 vertical shift (``meta['floor_shift_m']``) puts the body surface's soles on z = 0.
 
@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import rotations as rot
-from .errors import InputError
-from .ik import fit_skeleton, inverse_kinematics
-from .motion import Motion, resample_positions
-from .skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
+from scenemi.core import rotations as rot
+from scenemi.errors import InputError
+from scenemi.core.ik import fit_skeleton, inverse_kinematics
+from scenemi.core.motion import Motion, resample_positions
+from scenemi.core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
 # y-up source coordinates -> our z-up world: (x, y, z) -> (x, -z, y)
 Y_UP_TO_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -81,7 +81,7 @@ def detect_bvh_skeleton(names: list[str], path=None) -> str:
         if _required(SOURCE_MAPS[kind]) <= s:
             return kind
     raise InputError(path, f"unknown skeleton: joints {sorted(s)[:12]}... match none of "
-                           f"{sorted(SOURCE_MAPS) + ['smpl22']}; see scenemi.retarget.SOURCE_MAPS")
+                           f"{sorted(SOURCE_MAPS) + ['smpl22']}; see scenemi.core.retarget.SOURCE_MAPS")
 
 
 def map_to_smpl22(names: list[str], positions: np.ndarray, mapping: dict) -> np.ndarray:
@@ -109,7 +109,7 @@ def floor_offset(motion: Motion, body=None) -> float:
     median, over frames with a planted foot, of the lowest body-surface point; with no planted
     foot (lying, jumping), the 5th percentile of the per-frame lowest point.
     """
-    from .skeleton import FOOT_JOINTS
+    from scenemi.core.skeleton import FOOT_JOINTS
 
     J = motion.joints
     if len(J) > 1:
@@ -127,7 +127,7 @@ def floor_offset(motion: Motion, body=None) -> float:
 
 @functools.lru_cache(maxsize=1)
 def _default_body():
-    from .body import BodyModel
+    from scenemi.core.body import BodyModel
 
     return BodyModel.load()
 
@@ -149,7 +149,7 @@ def motion_from_positions(joints: np.ndarray, src_fps: float, fps: float = DEFAU
 
 
 def import_bvh(path: str | os.PathLike, fps: float = DEFAULT_FPS, ground: bool = True) -> Motion:
-    from .io.bvh import bvh_global, read_bvh
+    from scenemi.core.io.bvh import bvh_global, read_bvh
 
     bvh = read_bvh(path)
     kind = detect_bvh_skeleton(bvh.names, path)
@@ -170,7 +170,7 @@ def import_bvh(path: str | os.PathLike, fps: float = DEFAULT_FPS, ground: bool =
 def import_asf_amc(amc_path: str | os.PathLike, asf_path: str | os.PathLike, fps: float = DEFAULT_FPS,
                    source_fps: float = 120.0, ground: bool = True) -> Motion:
     """AMC files do not store their rate; CMU and HDM05 record at 120 fps (HDM05 names end in _120)."""
-    from .io.asf_amc import asf_amc_global, read_amc, read_asf
+    from scenemi.core.io.asf_amc import asf_amc_global, read_amc, read_asf
 
     asf = read_asf(asf_path)
     amc = read_amc(amc_path, asf)
@@ -190,7 +190,7 @@ BVH_ORDER = "ZXY"
 def export_bvh(path: str | os.PathLike, motion: Motion) -> None:
     """SMPL-22 BVH, y up, metres, ZXY Euler: Blender's importer takes it as is (it turns y-up
     into its z-up), and :func:`import_bvh` reads it back exactly."""
-    from .io.bvh import write_bvh
+    from scenemi.core.io.bvh import write_bvh
 
     if motion.meta.get("frame", "world") != "world":
         raise InputError(path, "BVH export needs a world-frame motion")
@@ -238,7 +238,7 @@ def import_motion(path: str | os.PathLike, asf: str | os.PathLike | None = None,
 
     Mocap imports are grounded (see :func:`floor_offset`) unless ``ground=False``; our own files
     (.npz, SMPL-22 .bvh) are read as they are."""
-    from .motion import load_motion
+    from scenemi.core.motion import load_motion
 
     ext = Path(path).suffix.lower()
     if not os.path.exists(path):
@@ -255,7 +255,7 @@ def import_motion(path: str | os.PathLike, asf: str | os.PathLike | None = None,
 
 
 def export_motion(path: str | os.PathLike, motion: Motion, **meta) -> None:
-    from .motion import save_motion
+    from scenemi.core.motion import save_motion
 
     ext = Path(path).suffix.lower()
     if ext == ".bvh":

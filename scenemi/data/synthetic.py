@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import rotations as rot
-from .motion import Motion
-from .skeleton import NUM_JOINTS, Skeleton
+from scenemi.core import rotations as rot
+from scenemi.core.motion import Motion
+from scenemi.core.skeleton import NUM_JOINTS, Skeleton
 
 
 def _rz(theta):

@@ -30,8 +30,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from . import rotations as rot
-from .footlock import _smoothstep  # 3x^2 - 2x^3 on [0, 1]
+from scenemi.core import rotations as rot
+from scenemi.model.footlock import _smoothstep  # 3x^2 - 2x^3 on [0, 1]
 
 
 @dataclass(frozen=True)
@@ -123,11 +123,11 @@ def smooth_seams(local_rotmats: np.ndarray, transl: np.ndarray, seam_frames, exa
 
 
 def smooth_seams_motion(motion, cfg: SeamConfig = DEFAULT):
-    """:func:`smooth_seams` on a :class:`scenemi.motion.Motion`, around ``meta['key_frames']`` and
-    ``meta['window_seams']``, keeping ``meta['exact_frames']`` (as :func:`scenemi.sampler.inbetween`
+    """:func:`smooth_seams` on a :class:`scenemi.core.motion.Motion`, around ``meta['key_frames']`` and
+    ``meta['window_seams']``, keeping ``meta['exact_frames']`` (as :func:`scenemi.model.sampler.inbetween`
     writes them). Returns a new Motion whose ``meta['seam_smoothing']`` holds the settings and what
     was done."""
-    from .motion import Motion
+    from scenemi.core.motion import Motion
 
     exact = np.zeros(len(motion), bool)
     exact[np.asarray(motion.meta.get("exact_frames", []), int)] = True

@@ -17,7 +17,7 @@ import json
 import time
 from pathlib import Path
 
-from .errors import InputError
+from scenemi.errors import InputError
 
 MOTION_EXTENSIONS = (".npz", ".bvh")
 
@@ -40,8 +40,8 @@ def _motion_files(items) -> list[Path]:
 
 def _load_pairs(args):
     """(motions, scenes) from positional motions (+ --scene) and/or a manifest."""
-    from .retarget import import_motion
-    from .scene import load_scene
+    from scenemi.core.retarget import import_motion
+    from scenemi.core.scene import load_scene
 
     motions, scenes = [], []
     shared = load_scene(args.scene) if args.scene else None
@@ -66,7 +66,7 @@ def _load_pairs(args):
                 cache[s] = load_scene(mp.parent / s)
             scenes.append(cache[s] if s else None)
     if args.synthetic:
-        from .synthetic import synthetic_motion
+        from scenemi.data.synthetic import synthetic_motion
 
         for i in range(args.synthetic):
             motions.append(synthetic_motion(300, seed=(args.seed or 0) + i))
@@ -77,9 +77,9 @@ def _load_pairs(args):
 
 
 def _train(args) -> dict:
-    from .checkpoint import load_checkpoint
-    from .nn import CONFIGS
-    from .train import TRAIN_PRESETS, MotionWindowDataset, TrainConfig, train
+    from scenemi.model.checkpoint import load_checkpoint
+    from scenemi.model.nn import CONFIGS
+    from scenemi.model.train import TRAIN_PRESETS, MotionWindowDataset, TrainConfig, train
 
     motions, scenes = _load_pairs(args)
     source = args.init or args.resume
@@ -134,11 +134,11 @@ def _parse_keys(args, motion) -> list[int] | None:
 def _sample(args) -> dict:
     import numpy as np
 
-    from .checkpoint import checkpoint_or_default, load_model
-    from .retarget import export_motion, import_motion
-    from .sampler import inbetween
-    from .scene import load_scene
-    from .train import pick_device
+    from scenemi.model.checkpoint import checkpoint_or_default, load_model
+    from scenemi.core.retarget import export_motion, import_motion
+    from scenemi.model.sampler import inbetween
+    from scenemi.core.scene import load_scene
+    from scenemi.model.train import pick_device
 
     motion = import_motion(args.keyframes)
     keys = _parse_keys(args, motion)

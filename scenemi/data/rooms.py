@@ -70,7 +70,7 @@ scales, the floor rectangle, a motion summary; about 1.5 KB); ``mesh(library)`` 
 ``scene(library)`` rebuild the geometry on the fly, bit for bit. An object's world vertices are
 ``Rz(yaw) (scale * v) + (x, y, 0.001)``.
 :func:`room_scene_fn` gives the ``scene_fn(motion_window, seed)`` that
-:class:`scenemi.corpus.CorpusWindows` calls per training window, and :func:`render_room` a PNG
+:class:`scenemi.data.corpus.CorpusWindows` calls per training window, and :func:`render_room` a PNG
 (top view and perspective) of what the model learns from.
 """
 from __future__ import annotations
@@ -88,7 +88,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from scenemi.errors import InputError
 
 __all__ = [
     "FurnitureItem", "FurnitureLibrary", "RoomSpec", "synthesize_room", "room_scene_fn", "RoomSceneFn",
@@ -588,7 +588,7 @@ class FurnitureLibrary:
     # ---------------------------------------------------------------- cache
     def save(self, path: str | os.PathLike) -> None:
         """One compressed ``.npz``: concatenated vertices / faces, offsets, and a JSON ``meta``."""
-        from .io.atomic import write_npz
+        from scenemi.core.io.atomic import write_npz
 
         vo = np.cumsum([0] + [len(it.vertices) for it in self.items])
         fo = np.cumsum([0] + [len(it.faces) for it in self.items])
@@ -654,7 +654,7 @@ def _make_item(rid, name, category, v, f, size, source) -> FurnitureItem:
 # ============================================================================ the motion
 @functools.lru_cache(maxsize=1)
 def _default_body():
-    from .body import BodyModel
+    from scenemi.core.body import BodyModel
 
     return BodyModel.load()
 
@@ -681,7 +681,7 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _knee_angles(j: np.ndarray) -> np.ndarray:
-    from .skeleton import JOINT_INDEX as J
+    from scenemi.core.skeleton import JOINT_INDEX as J
 
     out = []
     for h, k, a in (("l_hip", "l_knee", "l_ankle"), ("r_hip", "r_knee", "r_ankle")):
@@ -707,7 +707,7 @@ def analyse_motion(motion, vertices: np.ndarray, body) -> dict:
     Returns a dict with JSON-able ``summary`` and numpy arrays for placement (``path``, ``tangent``,
     ``turn_rate``, ``facing``).
     """
-    from .skeleton import JOINT_INDEX as J
+    from scenemi.core.skeleton import JOINT_INDEX as J
 
     j = motion.joints
     T = len(j)
@@ -1092,8 +1092,8 @@ class RoomSpec:
         return trimesh.Trimesh(np.concatenate(vs), np.concatenate(fs), process=False)
 
     def scene(self, library: FurnitureLibrary, floor: bool = True, walls: bool = True):
-        """A :class:`scenemi.scene.Scene` of the room (signed: every part is closed)."""
-        from .scene import Scene
+        """A :class:`scenemi.core.scene.Scene` of the room (signed: every part is closed)."""
+        from scenemi.core.scene import Scene
 
         m = self.mesh(library, floor, walls)
         if len(m.faces) == 0:
@@ -1140,10 +1140,10 @@ def synthesize_room(motion_window, library: FurnitureLibrary, seed, body=None, *
     """Furniture around a motion (world frame, z up, floor z = 0); deterministic for ``seed``.
 
     Args:
-        motion_window: a :class:`scenemi.motion.Motion`.
+        motion_window: a :class:`scenemi.core.motion.Motion`.
         library: a :class:`FurnitureLibrary`.
         seed: anything ``numpy.random.default_rng`` takes (an int); stored in the spec.
-        body: the :class:`scenemi.body.BodyModel` of the swept volume (default: the shipped asset).
+        body: the :class:`scenemi.core.body.BodyModel` of the swept volume (default: the shipped asset).
         n_objects: (min, max) furniture count, the support seat included; the count is drawn in
             this range, and fewer are placed where no proposal passes in ``max_tries`` per object.
         walls: add four walls around the room.
@@ -1236,10 +1236,10 @@ def synthetic_sit_motion(n_stand: int = 10, n_down: int = 20, n_hold: int = 30, 
                          skeleton=None, fps: float = 30.0):
     """A person facing +y sits down and stays seated (hips and knees bent to 90 deg, the feet
     planted at the origin): no mocap of ours sits, so tests and the room renders use this."""
-    from . import rotations as rot
-    from .motion import Motion
-    from .skeleton import JOINT_INDEX as J, Skeleton, fk_numpy
-    from .synthetic import UPRIGHT_FACING_Y
+    from scenemi.core import rotations as rot
+    from scenemi.core.motion import Motion
+    from scenemi.core.skeleton import JOINT_INDEX as J, Skeleton, fk_numpy
+    from scenemi.data.synthetic import UPRIGHT_FACING_Y
 
     T = n_stand + n_down + n_hold
     s = np.concatenate([np.zeros(n_stand), 0.5 - 0.5 * np.cos(np.linspace(0, np.pi, n_down)), np.ones(n_hold)])
@@ -1276,7 +1276,7 @@ class RoomSceneFn:
 
 
 def room_scene_fn(library: FurnitureLibrary, body=None, **kw) -> RoomSceneFn:
-    """The ``scene_fn(motion_window, seed)`` for :class:`scenemi.corpus.CorpusWindows`;
+    """The ``scene_fn(motion_window, seed)`` for :class:`scenemi.data.corpus.CorpusWindows`;
     ``kw`` goes to :func:`synthesize_room` (``n_objects``, ``walls``)."""
     return RoomSceneFn(library, body, **kw)
 
@@ -1443,7 +1443,7 @@ def _save_png(fig, path, dpi: int) -> None:
     """Save as a 256-colour PNG (a third of the size of matplotlib's RGBA one); atomic."""
     import io
 
-    from .io.atomic import atomic_path
+    from scenemi.core.io.atomic import atomic_path
 
     buf = io.BytesIO()
     fig.savefig(buf, dpi=dpi, format="png")

@@ -1,6 +1,6 @@
 """SceneMI's two scene descriptors of a window (paper Sec. 3.1), computed in the window's canonical frame.
 
-The canonical frame is the one of :func:`scenemi.features.canonicalize`: the pelvis of the
+The canonical frame is the one of :func:`scenemi.core.features.canonicalize`: the pelvis of the
 window's reference frame (its first frame, or its first key) above the origin, its heading turned
 to +y, z up, the floor kept at z = 0. A world point ``p`` maps to ``R @ p + t``.
 
@@ -21,10 +21,10 @@ to +y, z up, the floor kept at z = 0. A world point ``p`` maps to ``R @ p + t``.
 * one vectorised scene query for all 55,296 centres (about 20 ms against a mesh).
 
 Open meshes (a scanned room, a single wall) have no meaningful inside; their sign comes from ray
-parity (see :mod:`scenemi.scene`). Pass ``signed=False`` to mark surfaces only.
+parity (see :mod:`scenemi.core.scene`). Pass ``signed=False`` to mark surfaces only.
 
 **Keyframe-local BPS** c_l (:func:`bps_features`), ``float32 (N, 64, 3)``: for each key frame the
-64 anchor vertices of the posed body (:meth:`scenemi.body.BodyModel.anchor_points`, fixed indices
+64 anchor vertices of the posed body (:meth:`scenemi.core.body.BodyModel.anchor_points`, fixed indices
 chosen once by farthest-point sampling on the T-pose surface), and the offset from each anchor to
 its nearest scene point, expressed in the canonical frame; offsets longer than ``BPS_MAX`` = 1 m
 are rescaled to unit length; zero at non-key frames.
@@ -40,10 +40,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .body import NUM_ANCHORS, BodyModel
-from .errors import InputError
-from .scene import Scene
-from .skeleton import Skeleton
+from scenemi.core.body import NUM_ANCHORS, BodyModel
+from scenemi.errors import InputError
+from scenemi.core.scene import Scene
+from scenemi.core.skeleton import Skeleton
 
 log = logging.getLogger("scenemi")
 

@@ -26,13 +26,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from . import __version__
-from .body import ASSET_DIR
-from .diffusion import CosineSchedule
-from .errors import InputError
-from .features import FEATURE_DIM
-from .io.atomic import atomic_path
-from .nn import ModelConfig, SceneMIDenoiser
+from scenemi import __version__
+from scenemi.core.body import ASSET_DIR
+from scenemi.model.diffusion import CosineSchedule
+from scenemi.errors import InputError
+from scenemi.core.features import FEATURE_DIM
+from scenemi.core.io.atomic import atomic_path
+from scenemi.model.nn import ModelConfig, SceneMIDenoiser
 
 # the checkpoint shipped in the package (``scripts/ship_checkpoint.py``; see MANIFEST.json)
 SHIPPED_CHECKPOINT = ASSET_DIR / "scenemi_cpu.safetensors"

@@ -4,7 +4,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from ..errors import InputError
+from scenemi.errors import InputError
 
 
 def sha256_file(path: str | Path) -> str:

@@ -424,7 +424,7 @@ def _is_static(M: np.ndarray) -> bool:
 def posed_vertices(motion, body=None):
     """(T, V, 3) float64 world vertices of our body surface for ``motion``, and the faces."""
     if body is None:
-        from .body import BodyModel
+        from scenemi.core.body import BodyModel
 
         body = BodyModel.load()
     verts = np.asarray(body.pose(motion.local_rotmats, motion.transl, motion.skeleton), np.float64)
@@ -434,7 +434,7 @@ def posed_vertices(motion, body=None):
 def render_clip(motion, cam2world, K, width: int, height: int, *, texture: str = "checker+noise",
                 seed: int = 0, room: Room | None = None, ss: int = 2, bg_ss: int | None = None,
                 body=None, n_frames: int | None = None) -> list[np.ndarray]:
-    """Render ``motion`` (a :class:`scenemi.motion.Motion`, or None for the empty room).
+    """Render ``motion`` (a :class:`scenemi.core.motion.Motion`, or None for the empty room).
 
     ``cam2world``: one 4x4 (static) or (T, 4, 4), one camera per motion frame. ``room`` overrides
     ``texture``/``seed`` (default room: wall at y = 2.5). ``ss``: supersampling of the frame;
@@ -463,7 +463,7 @@ def render_clip(motion, cam2world, K, width: int, height: int, *, texture: str =
 def write_video(frames: list[np.ndarray], path: Path, fps: int = FPS, crf: int = CRF) -> str:
     """Encode RGB frames: ffmpeg/libx264 (yuv420p, single thread, bitexact, no metadata) so the
     bytes are reproducible; OpenCV's mp4v when ffmpeg is missing or fails. Returns the codec."""
-    from .io.atomic import atomic_path
+    from scenemi.core.io.atomic import atomic_path
 
     path = Path(path)
     h, w = frames[0].shape[:2]
@@ -495,7 +495,7 @@ def write_video(frames: list[np.ndarray], path: Path, fps: int = FPS, crf: int =
 # ------------------------------------------------------------------------- camera paths
 def _rotvec_to_matrix(w: np.ndarray) -> np.ndarray:
     """Rodrigues, batched (..., 3) -> (..., 3, 3)."""
-    from .rotations import axis_angle_to_matrix
+    from scenemi.core.rotations import axis_angle_to_matrix
 
     return axis_angle_to_matrix(np.asarray(w, np.float64))
 
@@ -609,8 +609,8 @@ def place_motion(motion, yaw_deg: float = 0.0, shift=(0.0, 0.0)):
     """The motion turned by ``yaw_deg`` about the world z axis, then shifted on the floor:
     lay a mocap take out in the room (a proper rotation: nothing is mirrored). Returns a new
     Motion, its ``meta['render_transform']`` records the map."""
-    from .features import apply_transform
-    from .motion import Motion
+    from scenemi.core.features import apply_transform
+    from scenemi.core.motion import Motion
 
     c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -632,7 +632,7 @@ def compact_json(obj) -> str:
 
 def camera_record(video_name: str, K, width: int, height: int, cam2world, room: Room, fps: int,
                   n_frames: int, motion_info: dict, camera_path: dict | None = None,
-                  generator: str = "scenemi.render") -> dict:
+                  generator: str = "scenemi.data.render") -> dict:
     """The ground-truth camera file's content (``<name>.camera.json``).
 
     ``cam2world`` is one 4x4 for a static camera (``static: true``), else a list of n_frames
@@ -680,13 +680,13 @@ def camera_record(video_name: str, K, width: int, height: int, cam2world, room: 
 
 def write_clip(name: str, motion, cam2world, K, width: int, height: int, video_dir, truth_dir, *,
                room: Room, camera_path: dict | None = None, ss: int = 2, bg_ss: int | None = None,
-               crf: int = CRF, fps: int = FPS, generator: str = "scenemi.render", body=None,
+               crf: int = CRF, fps: int = FPS, generator: str = "scenemi.data.render", body=None,
                motion_source: str | None = None) -> dict:
     """Render ``motion`` and write ``video_dir/<name>.mp4``, ``truth_dir/<name>.camera.json``
     and ``truth_dir/<name>.motion.npz`` (the true motion, frame i = video frame i, world frame
     = cam2world's). Returns a summary (paths, sizes, codec, path stats)."""
-    from .io.atomic import write_text
-    from .motion import save_motion
+    from scenemi.core.io.atomic import write_text
+    from scenemi.core.motion import save_motion
 
     video_dir, truth_dir = Path(video_dir), Path(truth_dir)
     if abs(float(motion.fps) - fps) > 1e-6:

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from . import rotations as rot
-from .skeleton import JOINT_INDEX, NUM_JOINTS, Skeleton, forward_kinematics
+from scenemi.core import rotations as rot
+from scenemi.core.skeleton import JOINT_INDEX, NUM_JOINTS, Skeleton, forward_kinematics
 
 FEATURE_DIM = 201
 SL_TRANSL = slice(0, 3)
@@ -128,7 +128,7 @@ def mirror(local_rotmats, transl, skeleton: Skeleton):
     Positions flip x; rotations are conjugated by the reflections (world x-flip outside, canonical
     x-flip inside, since the rest frame's +x is the body's left) and joints swap sides.
     """
-    from .skeleton import MIRROR
+    from scenemi.core.skeleton import MIRROR
 
     Sw = np.diag([-1.0, 1.0, 1.0])  # world reflection (x)
     Sc = np.diag([-1.0, 1.0, 1.0])  # canonical reflection (left <-> right)

@@ -1,0 +1,3 @@
+"""The SceneMI network and its use: the denoiser (``nn``), the diffusion schedule, training, the
+sampler (``inbetween``) with its post-processes (``seams``, ``footlock``), checkpoints, the key
+interpolation baselines and the model CLI."""
