@@ -2,11 +2,15 @@
 features, SceneMI full; clean and noisy keys at several intervals; the paper's metrics.
 
     python benchmarks/inbetween.py --corpus CORPUS_DIR [--model CKPT] [--furniture FURNITURE_DIR]
-        [--split test] [--windows 24] [--steps 100] [--full-steps-windows 4] [--full-eta 1]
-        [--t-star T] [--out results.json]
+        [--split test | --set NAME] [--windows 24] [--steps 100] [--full-steps-windows 4] [--full-eta 1]
+        [--t-star T] [--label NAME] [--out results.json]
+    python benchmarks/inbetween.py --compare A.json B.json ...
 
 Windows of 121 frames are cut from the split's clips (non-overlapping, at most ``--windows``,
-spread over the clips). With ``--furniture`` each window gets a held-out synthetic room (seeds
+spread over the clips), or with ``--set`` from an evaluation set of ``scenemi.data.corpus.EVAL_SETS``,
+none of which shares a clip with training: ``in_distribution`` (the test split of the training
+sources: same studio, actors and styles), ``hdm05_test`` (HDM05's own test actors), ``cmu`` (no
+CMU clip trains) and ``bandai_feminine`` (a Bandai style no clip of which trains). With ``--furniture`` each window gets a held-out synthetic room (seeds
 disjoint from training's) and the collision metrics, counted against the furniture and walls
 (the model sees the whole room, floor included). Settings (paper Table 3 and ours):
 
@@ -34,7 +38,7 @@ import numpy as np
 import torch
 
 from scenemi.core import metrics as M
-from scenemi.model.baselines import interpolate, noisy_keys
+from scenemi.core.baselines import interpolate, noisy_keys
 from scenemi.core.body import BodyModel
 from scenemi.model.sampler import default_t_star, post_process
 from scenemi.core.motion import Motion
@@ -234,12 +238,67 @@ def checks(summary: dict, steps: int) -> list[dict]:
     return out
 
 
+def held_out_checks(summary: dict) -> list[dict]:
+    """The targets on a source-held-out set (default output, ``scenemi_no_scene``)."""
+    out = []
+    get = lambda st, m, k: summary.get(st, {}).get(m, {}).get(k)  # noqa: E731
+    sm, li, gt = "scenemi_no_scene", "interpolation", "ground_truth"
+    if get("noisy_15", sm, "mpje_all") is not None:
+        a, b = get("noisy_15", sm, "mpje_all"), get("noisy_15", li, "mpje_all")
+        out.append({"check": "noisy_15: MPJE-all below interpolation's", "pass": a < b, "detail": f"{a:.4f} vs {b:.4f} m"})
+        a, b = get("noisy_15", sm, "jerk"), get("noisy_15", gt, "jerk")
+        out.append({"check": "noisy_15: jerk within 25% of the truth's", "pass": abs(a / b - 1) <= 0.25,
+                    "detail": f"{a:.1f} vs {b:.1f} m/s^3"})
+        a, b = get("noisy_15", sm, "foot_skating"), get("noisy_15", gt, "foot_skating")
+        out.append({"check": "noisy_15: foot skating within 0.03 of the truth's", "pass": abs(a - b) <= 0.03,
+                    "detail": f"{a:.3f} vs {b:.3f}"})
+    if get("clean_60", sm, "mpje_all") is not None:
+        a, b = get("clean_60", sm, "mpje_all"), get("clean_60", li, "mpje_all")
+        out.append({"check": "clean_60: MPJE-all below interpolation's", "pass": a < b, "detail": f"{a:.4f} vs {b:.4f} m"})
+        a = get("clean_60", sm, "mpje_key")
+        out.append({"check": "clean_60: MPJE key below 2 cm", "pass": a < 0.02, "detail": f"{a:.4f} m"})
+    if get("noisy_3", sm, "mpje_all") is not None:
+        a, b = get("noisy_3", sm, "mpje_all"), get("noisy_3", li, "mpje_key")
+        out.append({"check": "noisy_3: MPJE-all below the noisy keys' own error", "pass": a < b,
+                    "detail": f"{a:.4f} vs {b:.4f} m"})
+    for c in out:
+        c["pass"] = bool(c["pass"])
+    return out
+
+
+def compare(files: list[Path]) -> str:
+    """One Markdown table of several --out JSON files (model x set): per setting, interpolation's
+    and SceneMI's MPJE-all (default and raw), SceneMI's MPJE key, jerk and foot skating with the
+    truth's, and how many held-out targets pass."""
+    lines = ["| model | set | windows | setting | MPJE-all interp. | MPJE-all SceneMI | raw | MPJE key SceneMI (noise's own) "
+             "| jerk SceneMI (truth) | foot skating SceneMI (truth) |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for f in files:
+        r = json.loads(Path(f).read_text())
+        label = r.get("label") or Path(r["model"]).stem
+        for st, by in r["summary"].items():
+            g = lambda m, k: by.get(m, {}).get(k, float("nan"))  # noqa: E731
+            lines.append(f"| {label} | {r.get('set') or r['split']} | {r['windows']} | {st} | {g('interpolation', 'mpje_all'):.4f} | "
+                         f"{g('scenemi_no_scene', 'mpje_all'):.4f} | {g('scenemi_no_scene_raw', 'mpje_all'):.4f} | "
+                         f"{g('scenemi_no_scene', 'mpje_key'):.4f} ({g('interpolation', 'mpje_key'):.4f}) | "
+                         f"{g('scenemi_no_scene', 'jerk'):.0f} ({g('ground_truth', 'jerk'):.0f}) | "
+                         f"{g('scenemi_no_scene', 'foot_skating'):.3f} ({g('ground_truth', 'foot_skating'):.3f}) |")
+    lines.append("")
+    for f in files:
+        r = json.loads(Path(f).read_text())
+        hc = r.get("held_out_checks") or []
+        label = r.get("label") or Path(r["model"]).stem
+        lines.append(f"- {label}, {r.get('set') or r['split']}: {sum(c['pass'] for c in hc)} of {len(hc)} held-out targets: "
+                     + "; ".join(f"{'pass' if c['pass'] else 'FAIL'} {c['check']} ({c['detail']})" for c in hc))
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--corpus", type=Path, required=True)
+    ap.add_argument("--corpus", type=Path, help="the corpus folder (scripts/build_corpus.py); required unless --compare")
     ap.add_argument("--model", help="a checkpoint (default: the one shipped in the package)")
     ap.add_argument("--furniture", type=Path, help="a furniture catalogue folder or its cache (.npz)")
     ap.add_argument("--split", default="test")
+    ap.add_argument("--set", dest="eval_set", help="an evaluation set (scenemi.data.corpus.EVAL_SETS) instead of --split")
     ap.add_argument("--windows", type=int, default=24)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--full-steps-windows", type=int, default=4, help="windows (spread over the list) also "
@@ -252,18 +311,26 @@ def main() -> None:
     ap.add_argument("--figures", type=Path, help="write one PNG per setting (the first window) into this folder")
     ap.add_argument("--figure-window", type=int, default=0, help="which window the figures show")
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--label", help="the model's name in --compare tables (default: the checkpoint's file name)")
+    ap.add_argument("--compare", nargs="+", type=Path, metavar="JSON", help="print the rows of these --out files together")
     args = ap.parse_args()
+    if args.compare:
+        print(compare(args.compare))
+        return
+    if args.corpus is None:
+        ap.error("--corpus is required (unless --compare)")
     if args.threads:
         torch.set_num_threads(args.threads)
 
     from scenemi.model.checkpoint import checkpoint_or_default, load_model
-    from scenemi.data.corpus import load_corpus
+    from scenemi.data.corpus import load_corpus, load_eval_set
 
     torch.manual_seed(0)
     model = checkpoint_or_default(args.model)
     bundle = load_model(model)
     body = BodyModel.load()
-    windows = cut_windows(load_corpus(args.corpus, args.split), args.windows)
+    clips = load_eval_set(args.corpus, args.eval_set) if args.eval_set else load_corpus(args.corpus, args.split)
+    windows = cut_windows(clips, args.windows)
     rooms = None
     if args.furniture:
         from scenemi.data.rooms import FurnitureLibrary, synthesize_room
@@ -336,17 +403,19 @@ def main() -> None:
     summary = {name: {method: M.aggregate([{k: v for k, v in r.items() if k != "window"} for r in rows])
                       for method, rows in res.items()} for name, res in results.items()}
     verdicts = checks(summary, args.steps)
+    verdicts_held_out = held_out_checks(summary)
     report = {"machine": f"{platform.machine()}, {torch.get_num_threads()} threads, torch {torch.__version__}",
-              "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "windows": len(windows),
+              "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "set": args.eval_set, "windows": len(windows),
               "steps": args.steps, "full_eta": args.full_eta,
               "t_star": default_t_star(bundle.config) if args.t_star is None else args.t_star,
               "rooms": bool(rooms), "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
-              "summary": summary, "checks": verdicts, "jerk_by_key_distance": jerk_near_keys,
+              "label": args.label, "summary": summary, "checks": verdicts, "held_out_checks": verdicts_held_out, "jerk_by_key_distance": jerk_near_keys,
               "per_window": results}
     if args.out:
         args.out.write_text(json.dumps(report, indent=1))
-    print(f"\n{len(windows)} windows of {WINDOW} frames, split '{args.split}', {args.steps} respaced steps\n")
+    source = f"set '{args.eval_set}'" if args.eval_set else f"split '{args.split}'"
+    print(f"\n{len(windows)} windows of {WINDOW} frames, {source}, {args.steps} respaced steps\n")
     print("| setting | method | " + " | ".join(KEYS_REPORTED) + " |")
     print("|---|---|" + "---|" * len(KEYS_REPORTED))
     for name, s in summary.items():
@@ -355,6 +424,9 @@ def main() -> None:
             print(f"| {name} | {method} | " + " | ".join(cells) + " |")
     print()
     for c in verdicts:
+        print(f"- [{'x' if c['pass'] else ' '}] {c['check']}: {c['detail']}")
+    print("\nheld-out targets (default output):")
+    for c in verdicts_held_out:
         print(f"- [{'x' if c['pass'] else ' '}] {c['check']}: {c['detail']}")
 
 

@@ -2,10 +2,11 @@
 
 Three parts: ``scenemi.core`` (the SMPL-22 skeleton and FK, ``rotations``, ``ik``, ``motion``
 (Motion + .npz format), ``features`` (201-D feature, shape b, canonicalisation), ``retarget`` and
-``io`` (mocap import/export), ``body`` (rigged body surface), ``scene``, ``metrics``);
+``io`` (mocap import/export), ``body`` (rigged body surface), ``scene``, ``metrics``, ``baselines``
+(key interpolation, noisy keys));
 ``scenemi.model`` (``scene_features`` (occupancy grid, BPS), ``nn`` (ViT + AdaGN U-Net,
 configurations), ``diffusion``, ``train``, ``sampler`` (``inbetween``), its post-processes
-``seams`` and ``footlock``, ``checkpoint``, ``baselines``, ``cli_model``); ``scenemi.data``
+``seams`` and ``footlock``, ``checkpoint``, ``cli_model``); ``scenemi.data``
 (``corpus``, ``rooms``, ``synthetic``, ``render``). The model API is re-exported here.
 """
 __version__ = "0.1.0"

@@ -17,7 +17,7 @@ import logging
 import sys
 import time
 
-from scenemi.data.corpus import build_corpus, corpus_stats
+from scenemi.data.corpus import SPLITS, build_corpus, corpus_stats
 from scenemi.errors import InputError
 from scenemi.core.io.atomic import write_json
 
@@ -46,7 +46,7 @@ def main(argv=None) -> int:
         return 2
     if args.split_asset:
         write_json(args.split_asset, {s: [c["id"] for c in corpus["clips"] if c["split"] == s]
-                                      for s in ("train", "val", "test")})
+                                      for s in SPLITS})
     report = {"totals": corpus["totals"], "failures": corpus["failures"], "build": corpus["build"],
               "build_seconds": round(t_build, 1), "stats_seconds": round(time.time() - t0 - t_build, 1),
               "total_seconds": round(time.time() - t0, 1)}

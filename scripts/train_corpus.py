@@ -2,7 +2,11 @@
 
     python scripts/train_corpus.py CORPUS_DIR --out runs/cpu [--config cpu] [--steps 20000]
         [--furniture FURNITURE_DIR] [--room-fraction 0.5] [--resume runs/cpu/checkpoint.pt]
-        [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors]
+        [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors] [--max-minutes M]
+        [--aug-bones 0.1 0.05] [--aug-speed 0.8 1.25]
+
+A chunk: ``--max-minutes`` stops the run with a resumable ``checkpoint.pt`` (and the EMA weights
+exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly.
 
 With ``--furniture`` a ``--room-fraction`` of the training windows (chosen by their seed, so the
 same windows every epoch) get a deterministic synthetic room from ``scenemi.data.rooms``; the others
@@ -17,7 +21,7 @@ from pathlib import Path
 import torch
 
 from scenemi.data.corpus import CorpusWindows, corpus_stats
-from scenemi.model.train import TRAIN_PRESETS, train
+from scenemi.model.train import TRAIN_PRESETS, TrainConfig, train
 
 
 def main() -> None:
@@ -37,6 +41,13 @@ def main() -> None:
     ap.add_argument("--lambda-foot", type=float, help="weight of MDM's foot-contact loss (preset: cpu 100)")
     ap.add_argument("--lambda-acc", type=float, help="weight of the joint-acceleration loss (preset: cpu 40)")
     ap.add_argument("--warmup-steps", type=int)
+    ap.add_argument("--max-minutes", type=float,
+                    help="train a chunk: stop after this many minutes with a resumable checkpoint.pt "
+                         "(continue with --resume; the schedule is that of --steps)")
+    ap.add_argument("--aug-bones", type=float, nargs=2, metavar=("GLOBAL", "PART"),
+                    help="bone-length augmentation: half-widths of the global and per-part factors (e.g. 0.1 0.05)")
+    ap.add_argument("--aug-speed", type=float, nargs=2, metavar=("MIN", "MAX"),
+                    help="time-warp augmentation: tempo factors (e.g. 0.8 1.25)")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--device")
     args = ap.parse_args()
@@ -60,8 +71,19 @@ def main() -> None:
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                               save_every=args.save_every, lambda_foot=args.lambda_foot,
                                               lambda_acc=args.lambda_acc, warmup_steps=args.warmup_steps)
+    if args.aug_bones:
+        tcfg = tcfg.replace(aug_bone_global=args.aug_bones[0], aug_bone_part=args.aug_bones[1])
+    if args.aug_speed:
+        tcfg = tcfg.replace(aug_speed_min=args.aug_speed[0], aug_speed_max=args.aug_speed[1])
+    if args.resume:   # a chunk continues with the run's own settings
+        from scenemi.model.checkpoint import load_checkpoint
+
+        tcfg = TrainConfig(**(load_checkpoint(args.resume).get("train_config") or tcfg.to_dict()))
+        if args.steps:
+            tcfg = tcfg.replace(steps=args.steps)
     summary = train(ds, None if args.resume else args.config, tcfg, args.out, resume=args.resume, init=args.init,
-                    device=args.device, stats=stats)
+                    device=args.device, stats=stats,
+                    max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
     summary.pop("bundle", None)
     summary.pop("records", None)
     print(json.dumps({k: v for k, v in summary.items() if isinstance(v, (int, float, str, type(None)))}, indent=2))

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from scenemi.core import rotations as r
-from scenemi.model.baselines import interpolate, noisy_keys
+from scenemi.core.baselines import interpolate, noisy_keys
 from scenemi.errors import InputError
 from scenemi.core.motion import Motion
 from scenemi.core.skeleton import NUM_JOINTS, Skeleton

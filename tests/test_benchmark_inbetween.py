@@ -42,3 +42,28 @@ def test_jerk_by_key_distance_finds_a_kink(bench):
     # the spans around 30 hold the 1 cm step (3 * 0.01 * 30^3 = 810 m/s^3), the rest is a line
     assert by["0.5"] == pytest.approx(810.0, rel=1e-3) and by["1.5"] == pytest.approx(270.0, rel=1e-3)
     assert by["5.5"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_held_out_checks_and_compare(bench, tmp_path):
+    def s(mpje_all, mpje_key=0.01, jerk=100.0, fs=0.2):
+        return {"mpje_all": mpje_all, "mpje_key": mpje_key, "jerk": jerk, "foot_skating": fs}
+    summary = {"noisy_15": {"ground_truth": s(0.0, 0.0, 120.0, 0.20), "interpolation": s(0.035, 0.018, 60.0, 0.1),
+                            "scenemi_no_scene": s(0.030, 0.017, 100.0, 0.22), "scenemi_no_scene_raw": s(0.03)},
+               "clean_60": {"ground_truth": s(0.0), "interpolation": s(0.15, 0.0),
+                            "scenemi_no_scene": s(0.16, 0.011), "scenemi_no_scene_raw": s(0.17)},
+               "noisy_3": {"ground_truth": s(0.0), "interpolation": s(0.019, 0.021),
+                           "scenemi_no_scene": s(0.026, 0.025), "scenemi_no_scene_raw": s(0.026)}}
+    got = {c["check"]: c["pass"] for c in bench.held_out_checks(summary)}
+    assert got == {"noisy_15: MPJE-all below interpolation's": True,
+                   "noisy_15: jerk within 25% of the truth's": True,       # 100 vs 120: 17%
+                   "noisy_15: foot skating within 0.03 of the truth's": True,
+                   "clean_60: MPJE-all below interpolation's": False,      # 0.16 vs 0.15
+                   "clean_60: MPJE key below 2 cm": True,
+                   "noisy_3: MPJE-all below the noisy keys' own error": False}   # 0.026 vs 0.021
+    f = tmp_path / "r.json"
+    f.write_text(__import__("json").dumps({"model": "x/m.safetensors", "label": "m", "set": "cmu", "split": "test",
+                                           "windows": 5, "summary": summary,
+                                           "held_out_checks": bench.held_out_checks(summary)}))
+    table = bench.compare([f])
+    assert "| m | cmu | 5 | clean_60 | 0.1500 | 0.1600 | 0.1700 |" in table
+    assert "m, cmu: 4 of 6 held-out targets" in table

@@ -84,7 +84,7 @@ def test_committed_split_matches_split_of():
             assert C.split_of(cid) == split, cid
             n += 1
     assert n > 500 and all(committed[s] for s in C.SPLITS)
-    assert C.COMMITTED_SPLIT.stat().st_size < 100_000
+    assert C.COMMITTED_SPLIT.stat().st_size < 250_000   # 3,364 clip ids
 
 
 def test_corpus_files(built):
@@ -261,3 +261,34 @@ def test_script_no_mirror_and_split_asset(built, tmp_path, capsys):
     assert len(C.CorpusWindows(out, C.SPLITS)) == 7                     # the build's mirror=False
     assert not json.loads((out / "stats.json").read_text())["mirror"]
     assert script.main([str(tmp_path / "nowhere"), str(out)]) == 2
+
+
+def test_held_out_sources_never_train():
+    """CMU and the held-out Bandai style are never train or val; the evaluation sets hold no
+    train or val clip of the committed split."""
+    committed = json.loads(C.COMMITTED_SPLIT.read_text())
+    assert C.bandai_style("bandai-namco__dataset-2__dataset-2_walk-turn-left_feminine_012") == "feminine"
+    assert C.bandai_style("hdm05__test__1__HDM_mm_x_1_120") is None
+    assert C.split_of("cmu__01_01") == "heldout"
+    assert C.split_of("bandai-namco__dataset-1__dataset-1_bye_feminine_001") == "heldout"
+    for split in ("train", "val"):
+        for cid in committed[split]:
+            assert not C.held_out_by(cid), cid
+            assert not [n for n, rule in C.EVAL_SETS.items() if rule(cid)], cid
+    held = committed["heldout"]
+    assert "cmu__01_01" in held and all(C.held_out_by(c) for c in held)
+    n_fem = sum(C.bandai_style(c) == C.HELD_OUT_STYLE for s in committed.values() for c in s)
+    assert n_fem > 400 and all(C.split_of(c) in ("test", "heldout") for s in committed.values() for c in s
+                               if C.bandai_style(c) == C.HELD_OUT_STYLE)
+
+
+def test_eval_sets_of_a_built_corpus(built):
+    _, out, info = built
+    assert C.eval_set_ids(out, "cmu") == [IDS["cmu"]]
+    assert C.eval_set_ids(out, "hdm05_test") == []            # the fixture's HDM05 clip is a train actor's
+    assert [m.meta["clip_id"] for m in C.load_eval_set(out, "cmu")] == [IDS["cmu"]]
+    train = {c["id"] for c in info["clips"] if c["split"] in ("train", "val")}
+    for name in C.EVAL_SETS:
+        assert not set(C.eval_set_ids(out, name)) & train
+    with pytest.raises(InputError, match="unknown evaluation set 'cmu_all'"):
+        C.eval_set_ids(out, "cmu_all")

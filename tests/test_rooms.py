@@ -1,6 +1,7 @@
 """Synthetic rooms: a tiny furniture library built here (OBJ in cm, Y up, + INDEX.tsv), rooms
 around a short walk, a synthetic sit and a squat; no body-furniture intersection, reach,
-support, determinism, the stored form and the library cache."""
+support, determinism, the stored form and the library cache; shortcut rooms around a real walk
+turned by 90 degrees (an object the key interpolation walks through, the true motion never)."""
 from pathlib import Path
 
 import numpy as np
@@ -10,10 +11,13 @@ import trimesh
 from scenemi.core.body import BodyModel
 from scenemi.errors import InputError
 from scenemi.core.metrics import collision
+from scenemi.core.motion import Motion
 from scenemi.core.retarget import import_motion
-from scenemi.data.rooms import (OBJ_TO_OBJECT, FurnitureLibrary, RoomSpec, _odd_edges, render_room, room_scene_fn,
+from scenemi.data.rooms import (OBJ_TO_OBJECT, FurnitureLibrary, NoShortcut, RoomSpec, render_room, room_scene_fn,
                            synthesize_room, synthetic_sit_motion)
+from scenemi.data.rooms.solids import _odd_edges
 from scenemi.core.scene import Scene
+from scenemi.core.baselines import interpolate
 
 FIX = Path(__file__).parent / "fixtures" / "mocap"
 
@@ -80,6 +84,25 @@ def walk():
 @pytest.fixture(scope="module")
 def sit():
     return synthetic_sit_motion(n_stand=6, n_down=12, n_hold=12)
+
+
+@pytest.fixture(scope="module")
+def turn():
+    return _turned(import_motion(FIX / "bandai_walk_normal_125.bvh"), 90.0, 30, 90)
+
+
+def _turned(m, degrees, a, b):
+    """The walk with its heading turned by ``degrees`` about the vertical, evenly over frames a..b:
+    the root's rotation and each frame's step are turned alike (a left turn for degrees > 0)."""
+    th = np.radians(degrees) * np.clip((np.arange(len(m)) - a) / (b - a), 0.0, 1.0)
+    Rz = np.zeros((len(m), 3, 3))
+    Rz[:, 0, 0] = Rz[:, 1, 1] = np.cos(th)
+    Rz[:, 1, 0], Rz[:, 0, 1], Rz[:, 2, 2] = np.sin(th), -np.sin(th), 1.0
+    steps = np.einsum("tij,tj->ti", Rz[1:], np.diff(m.transl, axis=0))
+    transl = np.concatenate([m.transl[:1], m.transl[:1] + np.cumsum(steps, 0)])
+    rot = m.local_rotmats.copy()
+    rot[:, 0] = Rz @ rot[:, 0]
+    return Motion(rot, transl, m.skeleton, m.fps)
 
 
 def _verts(m, body):
@@ -204,3 +227,65 @@ def test_room_scene_fn_and_render(library, body, walk, tmp_path):
     png = tmp_path / "room.png"
     render_room(spec, library, walk.slice(0, 10), png, body, n_bodies=1, dpi=30)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_shortcut_room(library, body, turn, tmp_path):
+    V = _verts(turn, body)
+    spec = synthesize_room(turn, library, 0, body, vertices=V, kind="shortcut")
+    assert spec.kind == "shortcut" and spec.key_every == 60
+    keys = spec.motion["shortcut"]["keys"]
+    assert keys == [0, 60, 120, len(turn) - 1]
+    Vi = _verts(interpolate(turn, keys), body)
+    room = spec.scene(library, floor=False)
+    # the true motion never touches the furniture; the straight in-between of its keys goes through it
+    assert collision(V, room)["collision_frame_ratio"] == 0.0
+    assert collision(Vi, room)["collision_frame_ratio"] * len(Vi) >= 5      # in several frames
+    assert spec.motion["shortcut"]["frames_hit"] >= 5
+    short = [i for i, o in enumerate(spec.objects) if o["role"] == "shortcut"]
+    assert len(short) == 1
+    _, _, v, f = spec.parts(library, floor=False, walls=False)[short[0]]
+    obj = Scene.from_mesh((v, f))
+    assert (obj.sdf(Vi[keys].reshape(-1, 3)) > 0).all()      # not at the keys: they are the truth
+    p = V.reshape(-1, 3)
+    near = p[((p >= v.min(0) - 0.1) & (p <= v.max(0) + 0.1)).all(1)]
+    assert len(near) == 0 or obj.nearest(near)[1].min() >= 0.02      # the clearance of "around" rooms
+    assert abs(v[:, 2].min() - 0.001) < 1e-5                 # on the floor
+    np.testing.assert_allclose(np.ptp(v, 0)[2], library[spec.objects[short[0]]["id"]].size[2]
+                               * spec.objects[short[0]]["scale"], atol=1e-6)  # upright: its height is the item's
+    # the stored form
+    back = RoomSpec.from_json(spec.to_json())
+    assert back == spec and back.kind == "shortcut" and back.key_every == 60
+    assert synthesize_room(turn, library, 0, body, vertices=V, kind="shortcut") == spec     # deterministic
+    png = tmp_path / "shortcut.png"                          # drawn with the key interpolation
+    render_room(spec, library, turn, png, body, n_bodies=1, dpi=30)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_around_is_the_default_and_old_specs_read(library, body, walk):
+    V = _verts(walk, body)
+    spec = synthesize_room(walk, library, 3, body, vertices=V)
+    assert spec.kind == "around" and spec.key_every is None
+    assert synthesize_room(walk, library, 3, body, vertices=V, kind="around", key_every=10) == spec
+    d = spec.to_dict()
+    assert d["version"] == 2 and d["kind"] == "around"
+    old = {k: v for k, v in d.items() if k not in ("kind", "key_every")}
+    old["version"] = 1                                       # a spec written before the shortcut rooms
+    back = RoomSpec.from_json(old)
+    assert back == spec and back.kind == "around"
+    with pytest.raises(InputError, match="version"):
+        RoomSpec.from_json({**d, "version": 99})
+
+
+def test_no_shortcut_on_a_straight_walk(library, body, walk, turn):
+    with pytest.raises(NoShortcut, match=r"stays within 0\.\d\d m of the true motion"):
+        synthesize_room(walk, library, 0, body, kind="shortcut")
+    assert issubclass(NoShortcut, InputError)
+    with pytest.raises(InputError, match="room kind"):
+        synthesize_room(walk, library, 0, body, kind="through")
+    with pytest.raises(InputError, match="key_every"):
+        room_scene_fn(library, body, kind="shortcut", key_every=0)
+    fn = room_scene_fn(library, body, kind="shortcut", n_objects=(1, 2), walls=False)
+    spec = fn.spec(turn, 4)
+    assert spec.kind == "shortcut" and spec.walls is None and spec.objects[0]["role"] == "shortcut"
+    with pytest.raises(NoShortcut):
+        fn(walk, 4)

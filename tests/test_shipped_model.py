@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from scenemi.core import metrics as M
-from scenemi.model.baselines import interpolate, noisy_keys
+from scenemi.core.baselines import interpolate, noisy_keys
 from scenemi.core.body import ASSET_DIR
 from scenemi.model.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_checkpoint, load_model, training_history
 from scenemi.core.retarget import import_motion

@@ -9,7 +9,7 @@ import torch
 import trimesh
 
 from scenemi.core import rotations as rot
-from scenemi.model.baselines import interpolate
+from scenemi.core.baselines import interpolate
 from scenemi.model.checkpoint import STD_FLOOR
 from scenemi.model.cli_model import add_sample_parser, add_train_parser
 from scenemi.errors import InputError
@@ -176,11 +176,20 @@ def test_keys_select_the_motion(tmp_path):
         assert err(out, own) < 0.2 * err(out, other)
 
 
-def test_resume_continues_exactly(tmp_path, clip):
-    ds = MotionWindowDataset([clip])
+@pytest.mark.parametrize("augmented", [False, True])
+def test_resume_continues_exactly(tmp_path, clip, augmented):
+    ds = MotionWindowDataset([clip] if not augmented else [synthetic_motion(170, seed=4)], stride=20)
     tc = TRAIN_PRESETS["tiny"].replace(steps=6, log_every=1)
+    if augmented:   # bones and tempo drawn from the step's generator: a resumed run draws the same
+        tc = tc.replace(aug_bone_global=0.1, aug_bone_part=0.05, aug_speed_min=0.8, aug_speed_max=1.25,
+                        aug_p_time_warp=1.0)
     train(ds, "tiny", tc, tmp_path / "a", progress=False, device="cpu")
-    train(ds, "tiny", tc.replace(steps=4), tmp_path / "b", progress=False, device="cpu")
+    if augmented:   # a chunk that stops on its time budget (after its first step), then resumes
+        out = train(ds, "tiny", tc, tmp_path / "b", progress=False, device="cpu", max_seconds=0.0)
+        assert out["steps"] == 1 and out["total_steps"] == 6
+        assert torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)["step"] == 1
+    else:
+        train(ds, "tiny", tc.replace(steps=4), tmp_path / "b", progress=False, device="cpu")
     train(ds, None, tc, tmp_path / "b", resume=tmp_path / "b" / "checkpoint.pt", progress=False, device="cpu")
     a = torch.load(tmp_path / "a" / "checkpoint.pt", weights_only=True)
     b = torch.load(tmp_path / "b" / "checkpoint.pt", weights_only=True)

@@ -52,10 +52,11 @@ def shape_feature(skeleton: Skeleton) -> np.ndarray:
 
 
 def encode(local_rotmats, transl, joints):
-    """(T,22,3,3), (T,3), (T,22,3) -> (T, 201). Works on numpy or torch."""
-    T = transl.shape[0]
-    d6 = rot.matrix_to_rot6d(local_rotmats)  # (T,22,6)
-    parts = [transl, d6[:, 0], d6[:, 1:].reshape(T, 126), joints.reshape(T, 66)]
+    """(..., 22, 3, 3), (..., 3), (..., 22, 3) -> (..., 201), any leading dims (frames, batch).
+    Works on numpy or torch."""
+    lead = tuple(transl.shape[:-1])
+    d6 = rot.matrix_to_rot6d(local_rotmats)  # (..., 22, 6)
+    parts = [transl, d6[..., 0, :], d6[..., 1:, :].reshape(lead + (126,)), joints.reshape(lead + (66,))]
     return np.concatenate(parts, -1) if isinstance(transl, np.ndarray) else torch.cat(parts, -1)
 
 
@@ -137,3 +138,10 @@ def mirror(local_rotmats, transl, skeleton: Skeleton):
     L[:, 1:] = Sc @ L[:, 1:] @ Sc
     tr = transl * np.array([-1.0, 1.0, 1.0])
     return L, tr, skeleton.mirrored()
+
+
+def decode_batched(x: torch.Tensor):
+    """(..., 201) -> rotations (..., 22, 3, 3), root translation (..., 3): :func:`decode` without
+    the joints."""
+    R, transl, _ = decode(x)
+    return R, transl

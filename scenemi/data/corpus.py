@@ -58,7 +58,9 @@ from scenemi.model.train import MotionWindowDataset, compute_stats
 
 _log = logging.getLogger("scenemi")
 
-SPLITS = ("train", "val", "test")
+SPLITS = ("train", "val", "test", "heldout")
+#: The Bandai Namco style that never trains (in both datasets), for a style-held-out evaluation.
+HELD_OUT_STYLE = "feminine"
 DEFAULT_FRACTIONS = (0.8, 0.1, 0.1)
 #: the split of the reference corpus (Bandai Namco dataset-1 + dataset-2 sample, CMU 01_01, HDM05)
 COMMITTED_SPLIT = ASSET_DIR / "corpus_split.json"
@@ -176,13 +178,57 @@ def _check_fractions(fractions) -> tuple[float, float, float]:
     return f
 
 
+def bandai_style(clip_id: str) -> str | None:
+    """The style of a Bandai Namco clip (``dataset-2_walk_feminine_001`` -> ``feminine``), else None."""
+    if not clip_id.startswith("bandai-namco__"):
+        return None
+    parts = clip_id.rsplit("__", 1)[-1].split("_")
+    return parts[-2] if len(parts) >= 4 and parts[0].startswith("dataset-") else None
+
+
+#: Source-held-out rules: a clip that matches one never trains (nor validates). The whole CMU
+#: dataset (another lab, actor, skeleton), and one whole Bandai style. The Bandai data names no
+#: actor, so an actor who also performed other styles may still be in training.
+HOLDOUT_RULES: dict[str, Callable[[str], bool]] = {
+    "cmu": lambda cid: cid.split("__", 1)[0] == "cmu",
+    f"bandai_{HELD_OUT_STYLE}": lambda cid: bandai_style(cid) == HELD_OUT_STYLE,
+}
+
+
+def held_out_by(clip_id: str) -> list[str]:
+    """The names of the held-out rules a clip matches."""
+    return [name for name, rule in HOLDOUT_RULES.items() if rule(clip_id)]
+
+
+def _is_hdm05_test(cid: str) -> bool:
+    return cid.split("__", 1)[0] == "hdm05" and split_of(cid) == "test"
+
+
+#: The evaluation sets (clip id -> member), none of which shares a clip with training:
+#: ``in_distribution`` is the test split's clips of the training sources (same studio, actors and
+#: styles as training); ``hdm05_test`` HDM05's own test actors (the dataset splits by actor);
+#: then one set per held-out rule.
+EVAL_SETS: dict[str, Callable[[str], bool]] = {
+    "in_distribution": lambda cid: split_of(cid) == "test" and not held_out_by(cid)
+    and cid.split("__", 1)[0] != "hdm05",
+    "hdm05_test": _is_hdm05_test,
+    **HOLDOUT_RULES,
+}
+
+
 def split_of(clip_id: str, fractions: Sequence[float] = DEFAULT_FRACTIONS) -> str:
-    """``"train"``, ``"val"`` or ``"test"`` for a clip, from the sha1 of its id alone.
+    """``"train"``, ``"val"``, ``"test"`` or ``"heldout"`` for a clip, from its id alone.
 
     A folder named ``test`` (``val``) in the id puts the clip in test (val); one named ``train``
-    leaves it to train or val, in the ratio of their fractions. Otherwise the hash falls into
-    ``fractions`` = (train, val, test).
+    leaves it to train or val, in the ratio of their fractions. Otherwise the sha1 of the id falls
+    into ``fractions`` = (train, val, test). A clip of a held-out source (:data:`HOLDOUT_RULES`)
+    that would be train or val is ``heldout``; test stays test.
     """
+    split = _split_by_hash(clip_id, fractions)
+    return "heldout" if split != "test" and held_out_by(clip_id) else split
+
+
+def _split_by_hash(clip_id: str, fractions: Sequence[float]) -> str:
     f_train, f_val, _ = _check_fractions(fractions)
     u = _unit_hash(clip_id)
     folders = [_OWN_SPLIT.get(p.lower()) for p in clip_id.split("__")[:-1]]
@@ -342,7 +388,9 @@ def build_corpus(root, out_dir, fps: float = 30, window: int = 121, stride: int 
         "producer": f"scenemi {__version__}",
         "params": {"fps": fps, "window": window, "stride": stride, "mirror": bool(mirror),
                    "fractions": list(fractions), "short_clips": SHORT_POLICY,
-                   "split_rule": "sha1 of the clip id; a dataset's own train/test folders are kept"},
+                   "split_rule": "sha1 of the clip id; a dataset's own train/test folders are kept; "
+                                 "held-out sources (HOLDOUT_RULES) are heldout unless test",
+                   "held_out": list(HOLDOUT_RULES)},
         "totals": {"all": _totals(entries, mirror),
                    "splits": {s: _totals((e for e in entries if e["split"] == s), mirror) for s in SPLITS},
                    "datasets": {d: {**_totals((e for e in entries if e["dataset"] == d), mirror),
@@ -387,6 +435,27 @@ def _split_names(split) -> list[str]:
     if bad or not names:
         raise InputError(None, f"unknown split {split!r}; choose from {list(SPLITS)} (or a list of them)")
     return names
+
+
+def eval_set_ids(out_dir, name: str) -> list[str]:
+    """The clip ids of evaluation set ``name`` (:data:`EVAL_SETS`) in a built corpus, sorted;
+    never a train or val clip."""
+    if name not in EVAL_SETS:
+        raise InputError(None, f"unknown evaluation set {name!r}; choose from {list(EVAL_SETS)}")
+    info = read_corpus(out_dir)
+    rule = EVAL_SETS[name]
+    return sorted(c["id"] for c in info["clips"] if c["split"] in ("test", "heldout") and rule(c["id"]))
+
+
+def load_eval_set(out_dir, name: str) -> list[Motion]:
+    """The clips of evaluation set ``name`` as Motions (see :func:`eval_set_ids`)."""
+    out = Path(out_dir)
+    motions = []
+    for cid in eval_set_ids(out, name):
+        m = load_motion(out / "clips" / f"{cid}.npz")
+        m.meta.setdefault("clip_id", cid)
+        motions.append(m)
+    return motions
 
 
 def load_corpus(out_dir, split="train") -> list[Motion]:

@@ -1,3 +1,2 @@
 """The SceneMI network and its use: the denoiser (``nn``), the diffusion schedule, training, the
-sampler (``inbetween``) with its post-processes (``seams``, ``footlock``), checkpoints, the key
-interpolation baselines and the model CLI."""
+sampler (``inbetween``) with its post-processes (``seams``, ``footlock``), checkpoints and the model CLI."""

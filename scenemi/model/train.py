@@ -12,6 +12,9 @@ shape           (7,) f32          body-shape feature b
 occupancy       (24, 48, 48) u8   global occupancy grid c_g (:mod:`scenemi.model.scene_features`)
 bps             (N, 64, 3) f32    BPS offsets at *every* frame (the key mask zeroes them)
 has_scene       () bool           False: no geometry, c_g is always dropped and bps is zero
+x_ext           (N + 30, 201) f32 the window and the frames after it (for time warping,
+                                  :mod:`scenemi.model.augment`), the last real one repeated
+n_ext           () int64          how many frames of x_ext are real (>= N)
 ==============  ================  =========================================================
 
 :class:`MotionWindowDataset` cuts 121-frame windows out of :class:`~scenemi.core.motion.Motion`
@@ -20,6 +23,8 @@ features once (cached in memory by default).
 
 **One training step** (paper Sec. 3.2 and 3.2.1; :func:`training_losses`):
 
+0. Augmentation when the config asks for it (``aug_*``; :mod:`scenemi.model.augment`): bone
+   lengths and proportions, time warping; off in the presets the shipped model was trained with.
 1. x0 = (x - mean) / std; t ~ U{0..T-1}; x_t = q_sample(x0, t, eps).
 2. Key mask m: with probability ``p_prefix`` the first 60 frames plus keys every r frames (the
    autoregressive case, last frame free), with ``p_interval`` keys every r frames plus the last
@@ -66,9 +71,11 @@ import torch
 from scenemi.core import rotations as rot
 from scenemi.model.checkpoint import (STD_FLOOR, ModelBundle, Stats, compare_configs, export_safetensors, load_checkpoint,
                          load_state, prior_stages, save_checkpoint, training_history)
+from scenemi.model.augment import EXTRA_FRAMES, AugmentConfig, augment_batch
 from scenemi.model.diffusion import CosineSchedule
 from scenemi.errors import InputError
-from scenemi.core.features import FEATURE_DIM, SL_JOINTS, SL_LOCAL6D, SL_ROOT6D, SL_TRANSL, canonicalize, encode, shape_feature
+from scenemi.core.features import (FEATURE_DIM, SL_JOINTS, apply_transform, canonicalize, decode_batched, encode,
+                                   shape_feature)
 from scenemi.core.io.atomic import write_json
 from scenemi.core.motion import Motion
 from scenemi.model.nn import ModelConfig, SceneMIDenoiser, get_config
@@ -79,7 +86,7 @@ from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, forward
 
 log = logging.getLogger("scenemi")
 
-ITEM_KEYS = ("x", "offsets", "shape", "occupancy", "bps", "has_scene")
+ITEM_KEYS = ("x", "offsets", "shape", "occupancy", "bps", "has_scene", "x_ext", "n_ext")
 
 
 # ----------------------------------------------------------------------------------- datasets
@@ -163,8 +170,18 @@ class MotionWindowDataset(WindowDataset):
         L, tr, J = m.local_rotmats[sl], m.transl[sl], m.joints[sl]
         (Lc, trc, Jc), (R, t) = canonicalize(L, tr, J, frame=0)
         has = scene_has_geometry(scene)
+        x = encode(Lc, trc, Jc).astype(np.float32)
+        # the frames after the window, in its canonical frame, up to the first invalid one
+        e = s + self.window
+        more = m.valid[e:e + EXTRA_FRAMES]
+        n_more = int(np.argmin(more)) if not more.all() else len(more)
+        ext = encode(*apply_transform(R, t, m.local_rotmats[e:e + n_more], m.transl[e:e + n_more],
+                                      m.joints[e:e + n_more])).astype(np.float32)
+        x_ext = np.concatenate([x, ext] + [(ext if n_more else x)[-1:]] * (EXTRA_FRAMES - n_more))
         item = {
-            "x": encode(Lc, trc, Jc).astype(np.float32),
+            "x": x,
+            "x_ext": x_ext,
+            "n_ext": np.int64(self.window + n_more),
             "offsets": m.skeleton.offsets.astype(np.float32),
             "shape": shape_feature(m.skeleton).astype(np.float32),
             "occupancy": occupancy_grid(scene, R, t, signed=self.signed),
@@ -177,7 +194,8 @@ class MotionWindowDataset(WindowDataset):
 
 
 def collate(items: list[dict]) -> dict[str, torch.Tensor]:
-    return {k: torch.from_numpy(np.stack([np.asarray(it[k]) for it in items])) for k in ITEM_KEYS}
+    """Stack items; ``x_ext``/``n_ext`` are optional (a dataset without them is not time-warped)."""
+    return {k: torch.from_numpy(np.stack([np.asarray(it[k]) for it in items])) for k in ITEM_KEYS if k in items[0]}
 
 
 def compute_stats(dataset: WindowDataset, std_floor: float = STD_FLOOR) -> Stats:
@@ -222,6 +240,12 @@ class TrainConfig:
     save_every: int = 10_000
     num_workers: int = 0
     amp: bool = True                    # mixed precision on CUDA
+    # augmentation (scenemi.model.augment; 0 / 1.0 = off): bone sizes and proportions, tempo
+    aug_bone_global: float = 0.0        # global size factor U(1 - a, 1 + a)
+    aug_bone_part: float = 0.0          # per body part, on top of it
+    aug_speed_min: float = 1.0          # tempo factor, log-uniform in [min, max]
+    aug_speed_max: float = 1.0
+    aug_p_time_warp: float = 0.5        # fraction of the scene-free windows time-warped
 
     def __post_init__(self):
         object.__setattr__(self, "betas", tuple(self.betas))
@@ -230,6 +254,11 @@ class TrainConfig:
             raise ValueError("steps and batch_size must be >= 1")
         if not (0 <= self.p_prefix and 0 <= self.p_interval and self.p_prefix + self.p_interval <= 1):
             raise ValueError("p_prefix + p_interval must be within [0, 1]")
+
+    def augment(self) -> AugmentConfig:
+        return AugmentConfig(bone_global=self.aug_bone_global, bone_part=self.aug_bone_part,
+                             speed_min=self.aug_speed_min, speed_max=self.aug_speed_max,
+                             p_time_warp=self.aug_p_time_warp)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -275,18 +304,6 @@ def sample_key_masks(B: int, N: int, g: torch.Generator, cfg: TrainConfig) -> to
     return masks
 
 
-def encode_batched(R: torch.Tensor, transl: torch.Tensor, joints: torch.Tensor) -> torch.Tensor:
-    """(..., 22, 3, 3), (..., 3), (..., 22, 3) -> (..., 201), the layout of :func:`scenemi.core.features.encode`."""
-    d6 = rot.matrix_to_rot6d(R)
-    return torch.cat([transl, d6[..., 0, :], d6[..., 1:, :].flatten(-2), joints.flatten(-2)], -1)
-
-
-def decode_batched(x: torch.Tensor):
-    """(..., 201) -> rotations (..., 22, 3, 3), root translation (..., 3)."""
-    d6 = torch.cat([x[..., SL_ROOT6D], x[..., SL_LOCAL6D]], -1).reshape(x.shape[:-1] + (NUM_JOINTS, 6))
-    return rot.rot6d_to_matrix(d6), x[..., SL_TRANSL]
-
-
 def perturb_keys(x_raw: torch.Tensor, offsets: torch.Tensor, level: torch.Tensor, g: torch.Generator) -> torch.Tensor:
     """Noisy copies of raw (B, N, 201) features: ``level`` (B,) degrees on every joint rotation and
     ``level`` cm on the root translation, joints by FK; frames 0 and N-1 unchanged."""
@@ -298,7 +315,7 @@ def perturb_keys(x_raw: torch.Tensor, offsets: torch.Tensor, level: torch.Tensor
     Rn = R @ rot.axis_angle_to_matrix(aa)
     trn = tr + torch.randn(B, N, 3, generator=g).to(x_raw) * sig_t
     J, _ = forward_kinematics(Rn, trn, offsets[:, None])
-    xn = encode_batched(Rn, trn, J)
+    xn = encode(Rn, trn, J)
     xn[:, 0], xn[:, -1] = x_raw[:, 0], x_raw[:, -1]
     return xn
 
@@ -323,6 +340,7 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
                     g: torch.Generator, autocast=None) -> dict[str, torch.Tensor]:
     cfg = net.cfg
     dev = batch["x"].device
+    batch = augment_batch(batch, g, tcfg.augment())                                       # 0.
     x_raw = batch["x"].float()
     B, N, _ = x_raw.shape
     x0 = stats.normalise(x_raw)
@@ -440,13 +458,19 @@ def _lr_at(step: int, tcfg: TrainConfig) -> float:
 
 
 def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_config: TrainConfig, out_dir,
-          *, resume=None, init=None, device=None, progress: bool = True, stats: Stats | None = None) -> dict:
+          *, resume=None, init=None, device=None, progress: bool = True, stats: Stats | None = None,
+          max_seconds: float | None = None) -> dict:
     """Train (or resume) and write ``out_dir/{checkpoint.pt, model.safetensors, log.jsonl, config.json,
     stats.json}``. Returns a summary with the logged records. ``model_config=None`` with ``resume``
     takes the checkpoint's configuration; a differing one raises InputError naming the keys.
     ``init`` (a ``.pt`` or ``.safetensors``, e.g. the shipped checkpoint) starts a new run from its
     weights, configuration and statistics with a fresh optimizer: fine-tuning, or continuing a run
-    whose optimizer state is gone."""
+    whose optimizer state is gone.
+
+    ``max_seconds``: a chunk. The run stops after the first step that ends past this wall time,
+    saves ``checkpoint.pt`` there and exports the EMA weights, as at the end; ``resume`` then
+    continues it exactly (same schedule, batches and noise as an uninterrupted run).
+    """
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
@@ -514,6 +538,8 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
                         ema_state=ema.net.state_dict(), optimizer_state=opt.state_dict(), step=step,
                         train_config=tcfg.to_dict(), extra={"history": history})
 
+    t_start = time.perf_counter()
+    last = step0
     records: list[dict] = []
     acc = {"loss": 0.0, "l_simple": 0.0, "l_joints": 0.0, "l_vel": 0.0, "l_foot": 0.0, "l_acc": 0.0}
     n_acc, t_last = 0, time.perf_counter()
@@ -548,13 +574,19 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
                 bar.set_postfix(loss=f"{rec['loss']:.4f}")
                 acc = dict.fromkeys(acc, 0.0)
                 n_acc, t_last = 0, now
+            last = done
             if done % tcfg.save_every == 0 and done != tcfg.steps:
                 save(done)
+            if max_seconds is not None and time.perf_counter() - t_start > max_seconds and done < tcfg.steps:
+                log.info("train: stopping the chunk at step %d of %d after %.0f s; resume from %s",
+                         done, tcfg.steps, time.perf_counter() - t_start, ckpt_path)
+                break
     bar.close()
-    save(max(tcfg.steps, step0))
+    end = last                          # tcfg.steps, or where the chunk stopped
+    save(end)
     net.eval()
-    bundle = ModelBundle(ema.net, cfg, stats, tcfg.to_dict(), tcfg.steps)
+    bundle = ModelBundle(ema.net, cfg, stats, tcfg.to_dict(), end)
     export_safetensors(out / "model.safetensors", bundle, extra_meta={"history": json.dumps(history)})
-    return {"steps": tcfg.steps, "start_step": step0, "device": str(dev), "checkpoint": str(ckpt_path),
+    return {"steps": end, "total_steps": tcfg.steps, "start_step": step0, "device": str(dev), "checkpoint": str(ckpt_path),
             "weights": str(out / "model.safetensors"), "log": str(log_path), "records": records,
             "bundle": bundle}

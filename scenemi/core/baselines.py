@@ -45,7 +45,7 @@ def interpolate(motion: Motion, key_indices) -> Motion:
     tr = motion.transl[keys]
     transl = tr[lo] * (1 - w[:, None]) + tr[hi] * w[:, None]
     return Motion(rot.quaternion_to_matrix(qi), transl, motion.skeleton, motion.fps,
-                  meta={**motion.meta, "producer": "scenemi.model.baselines.interpolate"})
+                  meta={**motion.meta, "producer": "scenemi.core.baselines.interpolate"})
 
 
 def noisy_keys(motion: Motion, key_indices, level: float, seed: int = 0) -> Motion:

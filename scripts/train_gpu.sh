@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Train SceneMI for a fixed number of minutes on a GPU and leave the weights in OUT.
+#
+#   scripts/train_gpu.sh CORPUS FURNITURE OUT MINUTES [CONFIG] [BATCH]
+#
+# CORPUS: a corpus of scripts/build_corpus.py (or a mocap root, then the corpus is built in
+# OUT/corpus first); FURNITURE: the furniture catalogue folder or its cache (.npz), or - for no
+# rooms; CONFIG: the
+# network (default cpu; "paper" is the official size, 319 M parameters, for long GPU runs);
+# BATCH: default 128 on a GPU. OUT gets model.safetensors (EMA weights), checkpoint.pt (resumable:
+# run again with the same OUT to continue the chunk), log.jsonl and train.log. A run of
+# OUT/checkpoint.pt continues where it stopped, with its own settings. DEVICE=cpu runs it here.
+set -euo pipefail
+CORPUS=$1; FURNITURE=$2; OUT=$3; MINUTES=$4; CONFIG=${5:-cpu}; BATCH=${6:-128}
+HERE=$(cd "$(dirname "$0")/.." && pwd)
+PY=${PYTHON:-$HERE/.venv/bin/python}
+mkdir -p "$OUT"
+if [ ! -f "$CORPUS/corpus.json" ]; then
+  "$PY" "$HERE/scripts/build_corpus.py" "$CORPUS" "$OUT/corpus" > "$OUT/build_corpus.log" 2>&1
+  CORPUS=$OUT/corpus
+fi
+ARGS=(--out "$OUT" --max-minutes "$MINUTES" --device "${DEVICE:-cuda}")
+if [ "$FURNITURE" != "-" ]; then ARGS+=(--furniture "$FURNITURE" --room-fraction 0.3); fi
+if [ -f "$OUT/checkpoint.pt" ]; then
+  ARGS+=(--resume "$OUT/checkpoint.pt")
+else
+  ARGS+=(--config "$CONFIG" --steps 200000 --batch-size "$BATCH" --lr 3e-4 --warmup-steps 500
+         --aug-bones 0.1 0.05 --aug-speed 0.8 1.25)
+fi
+"$PY" "$HERE/scripts/train_corpus.py" "$CORPUS" "${ARGS[@]}" > "$OUT/train.log" 2>&1
+ls -la "$OUT"
