@@ -3,14 +3,16 @@
     python scripts/train_corpus.py CORPUS_DIR --out runs/cpu [--config cpu] [--steps 20000]
         [--furniture FURNITURE_DIR] [--room-fraction 0.5] [--resume runs/cpu/checkpoint.pt]
         [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors] [--max-minutes M]
-        [--aug-bones 0.1 0.05] [--aug-speed 0.8 1.25]
+        [--aug-bones 0.1 0.05] [--aug-speed 0.8 1.25] [--rooms ROOMS.jsonl]
 
 A chunk: ``--max-minutes`` stops the run with a resumable ``checkpoint.pt`` (and the EMA weights
 exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly.
 
 With ``--furniture`` a ``--room-fraction`` of the training windows (chosen by their seed, so the
 same windows every epoch) get a deterministic synthetic room from ``scenemi.data.rooms``; the others
-train without scene, which also teaches the unconditional branch used by guidance.
+train without scene, which also teaches the unconditional branch used by guidance. Placing a
+room costs 0.4-3 s here, paid once per window in the first epoch; ``--rooms`` reads rooms placed
+beforehand, in parallel, by ``scripts/build_rooms.py`` (shortcut rooms among them) instead.
 """
 from __future__ import annotations
 
@@ -34,6 +36,8 @@ def main() -> None:
     ap.add_argument("--lr", type=float)
     ap.add_argument("--furniture", type=Path, help="a furniture catalogue folder or its cache (.npz)")
     ap.add_argument("--room-fraction", type=float, default=0.5)
+    ap.add_argument("--rooms", type=Path, help="rooms placed beforehand by scripts/build_rooms.py (with --furniture): "
+                                               "the windows it holds get their room, the others none")
     ap.add_argument("--resume", type=Path, help="continue a run from its checkpoint.pt")
     ap.add_argument("--init", type=Path, help="start from these weights (e.g. scenemi/assets/scenemi_cpu.safetensors) "
                                               "with a fresh optimizer")
@@ -55,7 +59,13 @@ def main() -> None:
         torch.set_num_threads(args.threads)
 
     scene_fn = None
-    if args.furniture:
+    if args.rooms:
+        from scenemi.data.rooms import FurnitureLibrary, PrecomputedRooms
+
+        if not args.furniture:
+            ap.error("--rooms needs --furniture (the geometry of the rooms' items)")
+        scene_fn = PrecomputedRooms(args.rooms, FurnitureLibrary.open(args.furniture))
+    elif args.furniture:
         from scenemi.data.rooms import FurnitureLibrary, room_scene_fn
 
         rooms = room_scene_fn(FurnitureLibrary.open(args.furniture))

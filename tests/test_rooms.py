@@ -289,3 +289,28 @@ def test_no_shortcut_on_a_straight_walk(library, body, walk, turn):
     assert spec.kind == "shortcut" and spec.walls is None and spec.objects[0]["role"] == "shortcut"
     with pytest.raises(NoShortcut):
         fn(walk, 4)
+
+
+def test_precomputed_rooms_match_the_rooms_placed_on_the_fly(library, walk, turn, tmp_path):
+    from scenemi.data.rooms import PrecomputedRooms, build_room_specs
+    from scenemi.data.rooms.precomputed import wants_room, wants_shortcut
+
+    # seeds: two with a room (one tried as a shortcut), one without
+    seeds = [s for s in range(1, 400, 7) if wants_shortcut(s, 0.5)][:1] + \
+            [s for s in range(1, 400, 7) if not wants_shortcut(s, 0.5)][:1] + [2**32 - 5]
+    windows = list(zip(seeds, [turn, walk, walk]))
+    out = tmp_path / "rooms.jsonl"
+    got = build_room_specs(windows, library, out, fraction=0.5, shortcut_fraction=0.5, workers=2, progress=False)
+    assert got == {"rooms": 2, "shortcut": 1, "around": 1, "placed_now": 2}
+    assert not wants_room(seeds[2], 0.5)
+    rooms = PrecomputedRooms(out, library)
+    assert len(rooms) == 2 and rooms(walk, seeds[2]) is None
+    assert rooms.spec(seeds[0]) == synthesize_room(turn, library, seeds[0], kind="shortcut")
+    assert rooms.spec(seeds[1]) == synthesize_room(walk, library, seeds[1])
+    assert not rooms(turn, seeds[0]).is_empty
+    # a second build keeps what is there and places nothing
+    again = build_room_specs(windows, library, out, fraction=0.5, shortcut_fraction=0.5, workers=1, progress=False)
+    assert again["placed_now"] == 0 and again["rooms"] == 2
+    (tmp_path / "bad.jsonl").write_text("{}\n")
+    with pytest.raises(InputError, match="not a room-spec file"):
+        PrecomputedRooms(tmp_path / "bad.jsonl", library)

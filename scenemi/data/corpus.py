@@ -530,6 +530,17 @@ class CorpusWindows(MotionWindowDataset):
         cid, mirrored = self._keys[mi]
         return {"clip_id": cid, "start": s, "mirrored": mirrored, "seed": window_seed(cid, s, mirrored)}
 
+    def window_motion(self, i: int) -> tuple[int, Motion]:
+        """``(seed, window)``: window ``i`` cut out of its (mirrored) clip, world frame, as
+        ``scene_fn`` receives it."""
+        mi, s = self.index[i]
+        cid, mirrored = self._keys[mi]
+        m = self.motions[mi]
+        w = m.slice(s, s + self.window)
+        w._joints = m.joints[s:s + self.window]           # FK of the clip, already there
+        w.meta.update(clip_id=cid, window_start=s, mirrored=mirrored)
+        return window_seed(cid, s, mirrored), w
+
     def scene(self, i: int) -> Scene | None:
         """The scene of window ``i`` (None without ``scene_fn``)."""
         if self.scene_fn is None:
@@ -540,11 +551,8 @@ class CorpusWindows(MotionWindowDataset):
         if key in self._scenes:
             self._scenes.move_to_end(key)
             return self._scenes[key]
-        m = self.motions[mi]
-        w = m.slice(s, s + self.window)
-        w._joints = m.joints[s:s + self.window]           # FK of the clip, already there
-        w.meta.update(clip_id=cid, window_start=s, mirrored=mirrored)
-        scene = self.scene_fn(w, window_seed(cid, s, mirrored))
+        seed, w = self.window_motion(i)
+        scene = self.scene_fn(w, seed)
         if scene is not None and not isinstance(scene, Scene):
             raise TypeError(f"scene_fn must return a scenemi.core.scene.Scene or None, got {type(scene).__name__}")
         self._scenes[key] = scene

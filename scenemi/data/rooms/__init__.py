@@ -21,6 +21,8 @@ One module per job, each importing only those above it in this list:
 - :mod:`~scenemi.data.rooms.placement`: :func:`synthesize_room` ("around" and "shortcut" rooms,
   the seat), :class:`RoomSceneFn` / :func:`room_scene_fn` for the corpus.
 - :mod:`~scenemi.data.rooms.render`: :func:`render_room`, a PNG of a room and its motion.
+- :mod:`~scenemi.data.rooms.precomputed`: :func:`build_room_specs` places a corpus's rooms once,
+  in parallel, and :class:`PrecomputedRooms` reads them back as a ``scene_fn``.
 
 ``CONSTANTS`` is every tunable of the package in one read-only view; each module owns its part
 (``placement.PLACEMENT``, ``motion.ACTIVITY``, ``catalogue.SAMPLE_STEP_M``).
@@ -32,6 +34,7 @@ from types import MappingProxyType
 from .catalogue import KINDS, OBJ_TO_OBJECT, SAMPLE_STEP_M, SEAT_KINDS, FurnitureItem, FurnitureLibrary
 from .motion import ACTIVITY, analyse_motion, synthetic_sit_motion
 from .placement import PLACEMENT, ROOM_KINDS, NoShortcut, RoomSceneFn, room_scene_fn, synthesize_room
+from .precomputed import PrecomputedRooms, build_room_specs
 from .render import render_room
 from .spec import RoomSpec
 
@@ -40,5 +43,5 @@ CONSTANTS = MappingProxyType({**PLACEMENT, **ACTIVITY, "sample_step_m": SAMPLE_S
 __all__ = [
     "FurnitureItem", "FurnitureLibrary", "RoomSpec", "synthesize_room", "room_scene_fn", "RoomSceneFn",
     "render_room", "analyse_motion", "synthetic_sit_motion", "OBJ_TO_OBJECT", "KINDS", "SEAT_KINDS", "CONSTANTS",
-    "NoShortcut", "ROOM_KINDS",
+    "NoShortcut", "ROOM_KINDS", "PrecomputedRooms", "build_room_specs",
 ]
