@@ -12,7 +12,9 @@ none of which shares a clip with training: ``in_distribution`` (the test split o
 sources: same studio, actors and styles), ``hdm05_test`` (HDM05's own test actors), ``cmu`` (no
 CMU clip trains) and ``bandai_feminine`` (a Bandai style no clip of which trains). With ``--furniture`` each window gets a held-out synthetic room (seeds
 disjoint from training's) and the collision metrics, counted against the furniture and walls
-(the model sees the whole room, floor included). Settings (paper Table 3 and ours):
+(the model sees the whole room, floor included); ``--room-kind shortcut`` gives each window a
+room with an object across the straight in-between of its keys 60 frames apart instead (windows
+without such a place are left out), where scene features can matter. Settings (paper Table 3 and ours):
 
     clean_60   clean keys every 60 frames        clean_15   clean keys every 15 frames
     noisy_3    noisy keys (l = 1) every 3 frames  noisy_15   noisy keys (l = 1) every 15 frames
@@ -297,6 +299,9 @@ def main() -> None:
     ap.add_argument("--corpus", type=Path, help="the corpus folder (scripts/build_corpus.py); required unless --compare")
     ap.add_argument("--model", help="a checkpoint (default: the one shipped in the package)")
     ap.add_argument("--furniture", type=Path, help="a furniture catalogue folder or its cache (.npz)")
+    ap.add_argument("--room-kind", choices=("around", "shortcut"), default="around",
+                    help="with --furniture: rooms around the path, or shortcut rooms (an object across the "
+                         "straight in-between of keys 60 apart; windows without one are left out)")
     ap.add_argument("--split", default="test")
     ap.add_argument("--set", dest="eval_set", help="an evaluation set (scenemi.data.corpus.EVAL_SETS) instead of --split")
     ap.add_argument("--windows", type=int, default=24)
@@ -336,7 +341,23 @@ def main() -> None:
         from scenemi.data.rooms import FurnitureLibrary, synthesize_room
 
         lib = FurnitureLibrary.open(args.furniture)
-        specs = [synthesize_room(w, lib, HELD_OUT_SEED + i, body=body) for i, (_, w) in enumerate(windows)]
+        if args.room_kind == "shortcut":
+            # only the windows whose key interpolation (keys every 60) leaves the truth get one
+            from scenemi.data.rooms import NoShortcut
+
+            kept, specs = [], []
+            for i, (name, w) in enumerate(windows):
+                try:
+                    specs.append(synthesize_room(w, lib, HELD_OUT_SEED + i, body=body, kind="shortcut"))
+                    kept.append((name, w))
+                except NoShortcut:
+                    pass
+            print(f"shortcut rooms: {len(kept)} of {len(windows)} windows", flush=True)
+            windows = kept
+            if not windows:
+                raise SystemExit("inbetween.py: no window of the set has a shortcut (straight or still motion)")
+        else:
+            specs = [synthesize_room(w, lib, HELD_OUT_SEED + i, body=body) for i, (_, w) in enumerate(windows)]
         rooms = [sp.scene(lib) for sp in specs]
         # collisions are counted against furniture and walls: real mocap soles sit a few mm under
         # z = 0, so the floor would flag most stance frames of the ground truth itself
@@ -408,7 +429,7 @@ def main() -> None:
               "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "set": args.eval_set, "windows": len(windows),
               "steps": args.steps, "full_eta": args.full_eta,
               "t_star": default_t_star(bundle.config) if args.t_star is None else args.t_star,
-              "rooms": bool(rooms), "constants": M.CONSTANTS,
+              "rooms": bool(rooms) and args.room_kind, "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
               "label": args.label, "summary": summary, "checks": verdicts, "held_out_checks": verdicts_held_out, "jerk_by_key_distance": jerk_near_keys,
               "per_window": results}

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from scenemi.core.features import SL_JOINTS, SL_TRANSL, shape_feature
+from scenemi.core.features import SL_JOINTS, SL_TRANSL, decode_batched, shape_feature
 from scenemi.core.skeleton import JOINT_INDEX, NUM_JOINTS, Skeleton, forward_kinematics
 from scenemi.data.synthetic import synthetic_motion
 from scenemi.model import augment as A
@@ -22,7 +22,7 @@ def batch():
 
 
 def fk_error(x: torch.Tensor, off: torch.Tensor) -> float:
-    R, tr = A.decode(x.double())
+    R, tr = decode_batched(x.double())
     J = forward_kinematics(R, tr, off.double()[:, None])[0]
     return float((J - x[..., SL_JOINTS].double().reshape(J.shape)).norm(dim=-1).max())
 

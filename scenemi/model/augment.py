@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import torch
 
-from scenemi.core.features import SHAPE_PAIRS, SL_JOINTS, decode_batched as decode, encode
+from scenemi.core.features import SHAPE_PAIRS, SL_JOINTS, decode_batched, encode
 from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS, forward_kinematics
 
 #: Frames kept after each window for speeding it up (1.25 x 120 = 150 = 121 + 29).
@@ -104,7 +104,7 @@ def time_warp(x_ext: torch.Tensor, n_avail: torch.Tensor, speed: torch.Tensor, o
     w = (u - i0.to(u.dtype))[..., None]
     take = lambda idx: torch.gather(x_ext, 1, idx[..., None].expand(B, n, x_ext.shape[-1]))  # noqa: E731
     blend = (1 - w) * take(i0) + w * take(i1)
-    R, tr = decode(blend)                          # 6D blend -> Gram-Schmidt: a rotation again
+    R, tr = decode_batched(blend)                          # 6D blend -> Gram-Schmidt: a rotation again
     J = forward_kinematics(R, tr, offsets[:, None])[0]
     return encode(R, tr, J)
 
@@ -114,7 +114,7 @@ def scale_bones(x: torch.Tensor, offsets: torch.Tensor, factors: torch.Tensor):
     (features, offsets) of the rescaled bodies (the module doc, step 2)."""
     new_off = offsets * factors[..., None]
     leg_ratio = new_off[:, _LEG].norm(dim=-1).sum(-1) / offsets[:, _LEG].norm(dim=-1).sum(-1).clamp_min(1e-6)
-    R, tr = decode(x)
+    R, tr = decode_batched(x)
     J_old = x[..., SL_JOINTS].reshape(x.shape[:-1] + (NUM_JOINTS, 3))
     tr = tr * leg_ratio[:, None, None]
     J = forward_kinematics(R, tr, new_off[:, None])[0]
