@@ -414,7 +414,10 @@ def main() -> None:
         for method, motions in runs.items():
             for i, mo in (motions.items() if isinstance(motions, dict) else enumerate(motions)):
                 scene = furniture[i] if rooms else None
-                res.setdefault(method, []).append({"window": windows[i][0], **evaluate(mo, gts[i], keys, body, scene)})
+                row = {"window": windows[i][0], **evaluate(mo, gts[i], keys, body, scene)}
+                if "key_departure_m" in mo.meta:   # the sampler's own warning signal (no truth needed)
+                    row["key_departure_m"] = mo.meta["key_departure_m"]
+                res.setdefault(method, []).append(row)
         jerk_near_keys[name] = {m: jerk_by_key_distance(runs[m], keys)
                                 for m in ("ground_truth", "scenemi_no_scene_raw", "scenemi_no_scene")}
         print(f"{name}: {len(gts)} windows, {time.perf_counter() - t_all:.0f} s so far", flush=True)

@@ -12,6 +12,7 @@ from scenemi.core.body import ASSET_DIR
 from scenemi.model.checkpoint import SHIPPED_CHECKPOINT, default_checkpoint, load_checkpoint, load_model, training_history
 from scenemi.core.retarget import import_motion
 from scenemi.model.footlock import detect_plants, foot_lock_motion
+from scenemi.model import sampler
 from scenemi.model.sampler import inbetween
 from scenemi.model.seams import smooth_seams_motion
 from scenemi.core.skeleton import FOOT_JOINTS
@@ -62,6 +63,19 @@ def test_shipped_model_inbetweens_real_mocap(shipped, walk):
     assert fs_out < 0.25 * fs_lerp, (fs_out, fs_lerp)
     j_gt, j_out = M.jerk(walk.joints, 30.0), M.jerk(out.joints, 30.0)
     assert abs(j_out / j_gt - 1) < 0.25, (j_out, j_gt)
+    # its own warning signal: the distance from the (noisy) keys it was given, at the key frames
+    dep = float(np.linalg.norm(out.joints[keys] - kin.joints[keys], axis=-1).mean())
+    assert out.meta["key_departure_m"] == pytest.approx(dep, abs=1e-6) and dep < sampler.KEY_DEPARTURE_WARN_M
+
+
+def test_a_result_far_from_its_keys_is_reported(shipped, walk, monkeypatch, caplog):
+    keys = np.arange(0, 121, 15)
+    kin = noisy_keys(walk, keys, 1.0, seed=0)
+    monkeypatch.setattr(sampler, "KEY_DEPARTURE_WARN_M", 0.001)
+    with caplog.at_level("WARNING", logger="scenemi"):
+        out = inbetween(kin, keys, model=shipped, steps=5, seed=0)
+    assert out.meta["key_departure_m"] > 0.001
+    assert "departs from its key poses by" in caplog.text and "interpolating the keys" in caplog.text
 
 
 def test_seam_smoothing_and_foot_lock_are_the_default_post_processes(shipped, walk):

@@ -65,6 +65,12 @@ from scenemi.model.train import decode_batched, imputation_mask
 log = logging.getLogger("scenemi")
 
 DEFAULT_OVERLAP = 60          # v: frames each window inherits from the previous result
+#: Mean distance (m) of the result's joints from its key poses, at the key frames, above which
+#: ``inbetween`` warns that the motion is unlike what the model learnt: on motion from the
+#: training sources the shipped model stays within about 2 cm of noisy keys (1 deg, 1 cm) and
+#: within 1 cm of clean ones; on unseen actors, where it is worse than interpolating the keys,
+#: it departs 4 cm and more (README, "Source-held-out evaluation").
+KEY_DEPARTURE_WARN_M = 0.03
 
 
 # ----------------------------------------------------------------------------------- one window
@@ -418,8 +424,28 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                 "scene": "given" if st.has_scene else "none", "model": bundle.source, "model_config": cfg.name}
         if not st.has_scene:
             meta["scene_note"] = NO_SCENE_MESSAGE
-        out.append(st.motion(meta, seams, lock))
+        result = st.motion(meta, seams, lock)
+        _check_key_departure(result, seq)
+        out.append(result)
     return out
+
+
+def _check_key_departure(result: Motion, seq: KeySequence) -> None:
+    """``meta['key_departure_m']``: the mean distance of the result's joints from the key poses'
+    (FK on the same skeleton) at the key frames; a warning when it exceeds
+    :data:`KEY_DEPARTURE_WARN_M`, so a result worse than interpolating the keys does not pass
+    silently."""
+    from scenemi.core.skeleton import forward_kinematics
+
+    k = np.flatnonzero(seq.key_mask)
+    J_key = forward_kinematics(torch.from_numpy(seq.local_rotmats[k]), torch.from_numpy(seq.transl[k]),
+                               torch.from_numpy(seq.skeleton.offsets))[0].numpy()
+    d = float(np.linalg.norm(result.joints[k] - J_key, axis=-1).mean())
+    result.meta["key_departure_m"] = d
+    if d > KEY_DEPARTURE_WARN_M:
+        log.warning("the in-between departs from its key poses by %.1f cm on average at the key frames (more than "
+                    "%.0f): the motion is unlike what the model learnt, and may be further from the truth than "
+                    "interpolating the keys (scenemi.core.baselines.interpolate)", 100 * d, 100 * KEY_DEPARTURE_WARN_M)
 
 
 def _config(value, kind, default):
