@@ -66,11 +66,11 @@ log = logging.getLogger("scenemi")
 
 DEFAULT_OVERLAP = 60          # v: frames each window inherits from the previous result
 #: Mean distance (m) of the result's joints from its key poses, at the key frames, above which
-#: ``inbetween`` warns that the motion is unlike what the model learnt: on motion from the
-#: training sources the shipped model stays within about 2 cm of noisy keys (1 deg, 1 cm) and
-#: within 1 cm of clean ones; on unseen actors, where it is worse than interpolating the keys,
-#: it departs 4 cm and more (README, "Source-held-out evaluation").
-KEY_DEPARTURE_WARN_M = 0.03
+#: ``inbetween`` warns that the motion is unlike what the model learnt. Measured (README,
+#: "Source-held-out evaluation", 100 steps): 0.3-1.4 cm on the test clips of the training
+#: sources, clean or noisy keys; 1.9-4.3 cm where it is worse than interpolating the keys (HDM05's
+#: test actors, CMU), except with clean keys 60 frames apart (1.1 cm there).
+KEY_DEPARTURE_WARN_M = 0.02
 
 
 # ----------------------------------------------------------------------------------- one window
