@@ -274,8 +274,8 @@ def compare(files: list[Path]) -> str:
     truth's, and how many held-out targets pass."""
     lines = ["| model | set | windows | setting | MPJE-all interp. | MPJE-all SceneMI | raw | MPJE key SceneMI (noise's own) "
              "| jerk SceneMI (truth) | foot skating SceneMI (truth) |", "|---|---|---|---|---|---|---|---|---|---|"]
-    for f in files:
-        r = json.loads(Path(f).read_text())
+    runs = [json.loads(Path(f).read_text()) for f in files]
+    for r in runs:
         label = r.get("label") or Path(r["model"]).stem
         for st, by in r["summary"].items():
             g = lambda m, k: by.get(m, {}).get(k, float("nan"))  # noqa: E731
@@ -285,8 +285,7 @@ def compare(files: list[Path]) -> str:
                          f"{g('scenemi_no_scene', 'jerk'):.0f} ({g('ground_truth', 'jerk'):.0f}) | "
                          f"{g('scenemi_no_scene', 'foot_skating'):.3f} ({g('ground_truth', 'foot_skating'):.3f}) |")
     lines.append("")
-    for f in files:
-        r = json.loads(Path(f).read_text())
+    for r in runs:
         hc = r.get("held_out_checks") or []
         label = r.get("label") or Path(r["model"]).stem
         lines.append(f"- {label}, {r.get('set') or r['split']}: {sum(c['pass'] for c in hc)} of {len(hc)} held-out targets: "

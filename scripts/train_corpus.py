@@ -88,7 +88,7 @@ def main() -> None:
     if args.resume:   # a chunk continues with the run's own settings
         from scenemi.model.checkpoint import load_checkpoint
 
-        tcfg = TrainConfig(**(load_checkpoint(args.resume).get("train_config") or tcfg.to_dict()))
+        tcfg = TrainConfig.of_checkpoint(load_checkpoint(args.resume), args.resume) or tcfg
         if args.steps:
             tcfg = tcfg.replace(steps=args.steps)
     summary = train(ds, None if args.resume else args.config, tcfg, args.out, resume=args.resume, init=args.init,

@@ -119,8 +119,9 @@ def scale_bones(x: torch.Tensor, offsets: torch.Tensor, factors: torch.Tensor):
     tr = tr * leg_ratio[:, None, None]
     J = forward_kinematics(R, tr, new_off[:, None])[0]
     lift = J_old[:, :, _FEET, 2].amin((1, 2)) - J[:, :, _FEET, 2].amin((1, 2))          # (B,)
-    tr = tr + torch.stack([torch.zeros_like(lift), torch.zeros_like(lift), lift], -1)[:, None]
-    J = J + torch.stack([torch.zeros_like(lift), torch.zeros_like(lift), lift], -1)[:, None, None]
+    up = torch.stack([torch.zeros_like(lift), torch.zeros_like(lift), lift], -1)          # (B, 3)
+    tr = tr + up[:, None]
+    J = J + up[:, None, None]
     return encode(R, tr, J), new_off
 
 

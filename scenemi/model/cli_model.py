@@ -88,10 +88,7 @@ def _train(args) -> dict:
         model_cfg, window, preset = None, ck["model_config_obj"].window, ck["model_config_obj"].name
         base = TRAIN_PRESETS.get(preset, TRAIN_PRESETS["cpu"])
         if args.resume and not args.init:        # a resumed run keeps its training configuration too
-            try:
-                base = TrainConfig(**ck["train_config"]) if ck.get("train_config") else TRAIN_PRESETS["cpu"]
-            except (TypeError, ValueError) as e:
-                raise InputError(args.resume, f"checkpoint training configuration does not match this code ({e})") from None
+            base = TrainConfig.of_checkpoint(ck, args.resume) or TRAIN_PRESETS["cpu"]
     else:
         preset = args.config or "cpu"
         if preset not in CONFIGS:

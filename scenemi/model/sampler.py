@@ -435,11 +435,8 @@ def _check_key_departure(result: Motion, seq: KeySequence) -> None:
     (FK on the same skeleton) at the key frames; a warning when it exceeds
     :data:`KEY_DEPARTURE_WARN_M`, so a result worse than interpolating the keys does not pass
     silently."""
-    from scenemi.core.skeleton import forward_kinematics
-
     k = np.flatnonzero(seq.key_mask)
-    J_key = forward_kinematics(torch.from_numpy(seq.local_rotmats[k]), torch.from_numpy(seq.transl[k]),
-                               torch.from_numpy(seq.skeleton.offsets))[0].numpy()
+    J_key = fk_numpy(seq.local_rotmats[k], seq.transl[k], seq.skeleton)
     d = float(np.linalg.norm(result.joints[k] - J_key, axis=-1).mean())
     result.meta["key_departure_m"] = d
     if d > KEY_DEPARTURE_WARN_M:

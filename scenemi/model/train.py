@@ -179,7 +179,7 @@ class MotionWindowDataset(WindowDataset):
                                       m.joints[e:e + n_more])).astype(np.float32)
         x_ext = np.concatenate([x, ext] + [(ext if n_more else x)[-1:]] * (EXTRA_FRAMES - n_more))
         item = {
-            "x": x,
+            "x": x_ext[:self.window],          # a view: the cache holds the window's frames once
             "x_ext": x_ext,
             "n_ext": np.int64(self.window + n_more),
             "offsets": m.skeleton.offsets.astype(np.float32),
@@ -259,6 +259,17 @@ class TrainConfig:
         return AugmentConfig(bone_global=self.aug_bone_global, bone_part=self.aug_bone_part,
                              speed_min=self.aug_speed_min, speed_max=self.aug_speed_max,
                              p_time_warp=self.aug_p_time_warp)
+
+    @classmethod
+    def of_checkpoint(cls, ck: dict, path) -> "TrainConfig | None":
+        """The training configuration a checkpoint was trained with (None when it has none);
+        InputError naming ``path`` when it does not fit this code."""
+        if not ck.get("train_config"):
+            return None
+        try:
+            return cls(**ck["train_config"])
+        except (TypeError, ValueError) as e:
+            raise InputError(path, f"checkpoint training configuration does not match this code ({e})") from None
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
