@@ -3,7 +3,7 @@
     python scripts/train_corpus.py CORPUS_DIR --out runs/cpu [--config cpu] [--steps 20000]
         [--furniture FURNITURE_DIR] [--room-fraction 0.5] [--resume runs/cpu/checkpoint.pt]
         [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors] [--max-minutes M]
-        [--aug-bones 0.1 0.05] [--aug-speed 0.8 1.25] [--rooms ROOMS.jsonl]
+        [--aug-bones 0.1 0.05] [--aug-speed 0.8 1.25] [--rooms ROOMS.jsonl] [--balance-sources 0.5]
 
 A chunk: ``--max-minutes`` stops the run with a resumable ``checkpoint.pt`` (and the EMA weights
 exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly.
@@ -52,6 +52,9 @@ def main() -> None:
                     help="bone-length augmentation: half-widths of the global and per-part factors (e.g. 0.1 0.05)")
     ap.add_argument("--aug-speed", type=float, nargs=2, metavar=("MIN", "MAX"),
                     help="time-warp augmentation: tempo factors (e.g. 0.8 1.25)")
+    ap.add_argument("--balance-sources", type=float, metavar="A",
+                    help="draw a window of a source with n windows with weight n^-A (0: all windows alike, "
+                         "1: all sources alike; 0.5 gives HDM05 9%% of the 4x corpus's draws instead of 1%%)")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--device")
     args = ap.parse_args()
@@ -80,7 +83,8 @@ def main() -> None:
     stats = None if (args.resume or args.init) else corpus_stats(args.corpus)
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                               save_every=args.save_every, lambda_foot=args.lambda_foot,
-                                              lambda_acc=args.lambda_acc, warmup_steps=args.warmup_steps)
+                                              lambda_acc=args.lambda_acc, warmup_steps=args.warmup_steps,
+                                              balance_sources=args.balance_sources)
     if args.aug_bones:
         tcfg = tcfg.replace(aug_bone_global=args.aug_bones[0], aug_bone_part=args.aug_bones[1])
     if args.aug_speed:

@@ -18,8 +18,8 @@ from scenemi.core.motion import save_motion
 from scenemi.model.sampler import inbetween
 from scenemi.core.scene import Scene
 from scenemi.data.synthetic import synthetic_motion
-from scenemi.model.train import (TRAIN_PRESETS, MotionWindowDataset, collate, compute_stats, decode_batched, perturb_keys,
-                           sample_key_masks, train)
+from scenemi.model.train import (TRAIN_PRESETS, MotionWindowDataset, WeightedStepBatchSampler, collate, compute_stats,
+                           decode_batched, perturb_keys, sample_key_masks, source_weights, train)
 
 
 
@@ -176,10 +176,47 @@ def test_keys_select_the_motion(tmp_path):
         assert err(out, own) < 0.2 * err(out, other)
 
 
-@pytest.mark.parametrize("augmented", [False, True])
+class TwoSourceWindows(MotionWindowDataset):
+    """Windows of two clips, the first clip's from source "big", the second's from "small"."""
+
+    def window_sources(self):
+        return ["big" if mi == 0 else "small" for mi, _ in self.index]
+
+
+def test_source_balance_draws_sources_alike_and_by_step():
+    sources = ["big"] * 90 + ["small"] * 10
+    w, shares = source_weights(sources, 1.0)
+    assert shares == pytest.approx({"big": 0.5, "small": 0.5})
+    assert source_weights(sources, 0.0)[1] == pytest.approx({"big": 0.9, "small": 0.1})
+    assert source_weights(sources, 0.5)[1]["small"] == pytest.approx(np.sqrt(10) / (np.sqrt(10) + np.sqrt(90)))
+    s = WeightedStepBatchSampler(w, 32, seed=3, start_step=0, steps=400)
+    drawn = np.concatenate(list(s))
+    assert abs(np.mean(drawn >= 90) - 0.5) < 0.03          # the 10 "small" windows: half the draws
+    late = WeightedStepBatchSampler(w, 32, seed=3, start_step=250, steps=400)
+    assert list(late)[0] == s.batch(250)                    # a batch is a function of its step
+    assert s.batch(1) != WeightedStepBatchSampler(w, 32, seed=4, start_step=0, steps=400).batch(1)
+    with pytest.raises(ValueError, match="non-negative"):
+        WeightedStepBatchSampler([0.0, 0.0], 4, 0, 0, 1)
+
+
+def test_source_balance_needs_named_sources(tmp_path, clip):
+    tc = TRAIN_PRESETS["tiny"].replace(steps=2, balance_sources=0.5)
+    with pytest.raises(ValueError, match="window_sources"):
+        train(MotionWindowDataset([clip]), "tiny", tc, tmp_path, progress=False, device="cpu")
+    with pytest.raises(ValueError, match="balance_sources"):
+        TRAIN_PRESETS["tiny"].replace(balance_sources=1.5)
+
+
+@pytest.mark.parametrize("augmented", [False, True, "balanced"])
 def test_resume_continues_exactly(tmp_path, clip, augmented):
-    ds = MotionWindowDataset([clip] if not augmented else [synthetic_motion(170, seed=4)], stride=20)
+    if augmented == "balanced":   # source-balanced draws, seeded by the step: resumable too
+        ds = TwoSourceWindows([synthetic_motion(200, seed=5), clip], stride=20)
+        assert ds.window_sources().count("small") == 1 and len(ds) > 3
+    else:
+        ds = MotionWindowDataset([clip] if not augmented else [synthetic_motion(170, seed=4)], stride=20)
     tc = TRAIN_PRESETS["tiny"].replace(steps=6, log_every=1)
+    if augmented == "balanced":
+        tc, augmented = tc.replace(balance_sources=1.0), False
     if augmented:   # bones and tempo drawn from the step's generator: a resumed run draws the same
         tc = tc.replace(aug_bone_global=0.1, aug_bone_part=0.05, aug_speed_min=0.8, aug_speed_max=1.25,
                         aug_p_time_warp=1.0)

@@ -178,6 +178,11 @@ def _check_fractions(fractions) -> tuple[float, float, float]:
     return f
 
 
+def source_of(clip_id: str) -> str:
+    """The dataset (studio) a clip comes from: ``bandai-namco``, ``hdm05``, ``cmu``..."""
+    return clip_id.split("__", 1)[0]
+
+
 def bandai_style(clip_id: str) -> str | None:
     """The style of a Bandai Namco clip (``dataset-2_walk_feminine_001`` -> ``feminine``), else None."""
     if not clip_id.startswith("bandai-namco__"):
@@ -190,7 +195,7 @@ def bandai_style(clip_id: str) -> str | None:
 #: dataset (another lab, actor, skeleton), and one whole Bandai style. The Bandai data names no
 #: actor, so an actor who also performed other styles may still be in training.
 HOLDOUT_RULES: dict[str, Callable[[str], bool]] = {
-    "cmu": lambda cid: cid.split("__", 1)[0] == "cmu",
+    "cmu": lambda cid: source_of(cid) == "cmu",
     f"bandai_{HELD_OUT_STYLE}": lambda cid: bandai_style(cid) == HELD_OUT_STYLE,
 }
 
@@ -201,7 +206,7 @@ def held_out_by(clip_id: str) -> list[str]:
 
 
 def _is_hdm05_test(cid: str) -> bool:
-    return cid.split("__", 1)[0] == "hdm05" and split_of(cid) == "test"
+    return source_of(cid) == "hdm05" and split_of(cid) == "test"
 
 
 #: The evaluation sets (clip id -> member), none of which shares a clip with training:
@@ -210,7 +215,7 @@ def _is_hdm05_test(cid: str) -> bool:
 #: then one set per held-out rule.
 EVAL_SETS: dict[str, Callable[[str], bool]] = {
     "in_distribution": lambda cid: split_of(cid) == "test" and not held_out_by(cid)
-    and cid.split("__", 1)[0] != "hdm05",
+    and source_of(cid) != "hdm05",
     "hdm05_test": _is_hdm05_test,
     **HOLDOUT_RULES,
 }
@@ -529,6 +534,10 @@ class CorpusWindows(MotionWindowDataset):
         mi, s = self.index[i]
         cid, mirrored = self._keys[mi]
         return {"clip_id": cid, "start": s, "mirrored": mirrored, "seed": window_seed(cid, s, mirrored)}
+
+    def window_sources(self) -> list[str]:
+        """The source (:func:`source_of`) of every window, for source-balanced training."""
+        return [source_of(self._keys[mi][0]) for mi, _ in self.index]
 
     def window_motion(self, i: int) -> tuple[int, Motion]:
         """``(seed, window)``: window ``i`` cut out of its (mirrored) clip, world frame, as

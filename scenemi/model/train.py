@@ -64,6 +64,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -246,6 +247,10 @@ class TrainConfig:
     aug_speed_min: float = 1.0          # tempo factor, log-uniform in [min, max]
     aug_speed_max: float = 1.0
     aug_p_time_warp: float = 0.5        # fraction of the scene-free windows time-warped
+    # source balance a: a window of a source with n windows is drawn with weight n^-a (0: every
+    # window alike, one epoch-wise permutation; 1: every source alike). One studio can be 99% of
+    # a corpus, and what the others hold (HDM05's lying down) is then all but never seen.
+    balance_sources: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "betas", tuple(self.betas))
@@ -254,6 +259,8 @@ class TrainConfig:
             raise ValueError("steps and batch_size must be >= 1")
         if not (0 <= self.p_prefix and 0 <= self.p_interval and self.p_prefix + self.p_interval <= 1):
             raise ValueError("p_prefix + p_interval must be within [0, 1]")
+        if not 0.0 <= self.balance_sources <= 1.0:
+            raise ValueError(f"balance_sources must be within [0, 1], got {self.balance_sources}")
 
     def augment(self) -> AugmentConfig:
         return AugmentConfig(bone_global=self.aug_bone_global, bone_part=self.aug_bone_part,
@@ -453,6 +460,45 @@ class StepBatchSampler(torch.utils.data.Sampler):
         return max(0, self.steps - self.start)
 
 
+class WeightedStepBatchSampler(StepBatchSampler):
+    """Batches drawn with replacement by window weight, from a generator seeded by (seed, step):
+    a resumed run draws the same batches as an uninterrupted one."""
+
+    def __init__(self, weights, batch_size: int, seed: int, start_step: int, steps: int):
+        w = torch.as_tensor(weights, dtype=torch.float64)
+        if w.ndim != 1 or not len(w) or not torch.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+            raise ValueError("window weights must be finite, non-negative and not all zero")
+        super().__init__(len(w), batch_size, seed, start_step, steps)
+        self.weights = w / w.sum()
+
+    def batch(self, step: int) -> list[int]:
+        g = torch.Generator().manual_seed(self.seed * 1_000_003 + step)
+        return torch.multinomial(self.weights, self.b, replacement=True, generator=g).tolist()
+
+
+def source_weights(sources: Sequence[str], balance: float) -> tuple[np.ndarray, dict[str, float]]:
+    """Per-window weights n_s^-balance (n_s: the windows of the window's source) and each
+    source's resulting share of the draws."""
+    names, inverse, counts = np.unique(np.asarray(sources, dtype=object).astype(str), return_inverse=True,
+                                       return_counts=True)
+    w = counts.astype(np.float64)[inverse] ** -float(balance)
+    shares = {str(n): float(w[inverse == k].sum() / w.sum()) for k, n in enumerate(names)}
+    return w, shares
+
+
+def batch_sampler(dataset, tcfg: TrainConfig, start_step: int) -> StepBatchSampler:
+    """The run's batches: epoch-wise permutations, or source-balanced draws (``balance_sources``),
+    which need a dataset that names each window's source (``window_sources()``)."""
+    if tcfg.balance_sources <= 0:
+        return StepBatchSampler(len(dataset), tcfg.batch_size, tcfg.seed, start_step, tcfg.steps)
+    if not hasattr(dataset, "window_sources"):
+        raise ValueError("balance_sources needs a dataset that names each window's source (window_sources())")
+    w, shares = source_weights(dataset.window_sources(), tcfg.balance_sources)
+    log.info("source balance %.2f: %s", tcfg.balance_sources,
+             ", ".join(f"{k} {100 * v:.1f}% of draws" for k, v in shares.items()))
+    return WeightedStepBatchSampler(w, tcfg.batch_size, tcfg.seed, start_step, tcfg.steps)
+
+
 def pick_device(device=None) -> torch.device:
     if device is None or device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -537,7 +583,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp and amp_dtype == torch.float16)
     autocast = torch.autocast(dev.type, dtype=amp_dtype, enabled=use_amp)
 
-    sampler = StepBatchSampler(len(dataset), tcfg.batch_size, tcfg.seed, step0, tcfg.steps)
+    sampler = batch_sampler(dataset, tcfg, step0)
     loader = torch.utils.data.DataLoader(dataset, batch_sampler=sampler, collate_fn=collate,
                                          num_workers=tcfg.num_workers, pin_memory=dev.type == "cuda")
     write_json(out / "config.json", {"model": cfg.to_dict(), "train": tcfg.to_dict()})
