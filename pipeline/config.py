@@ -88,6 +88,27 @@ class Config:
     """The person's known stature (sole to head top) in metres, or ``{video name: metres}`` for
     some videos. It fixes the world's metric scale (the monocular scale comes from the body);
     None: BlazePose's own size (about 1.6 m for every adult)."""
+    detectors: tuple = ("centernet", "objectron")
+    """Learned object detectors of the detect stage (shipped ONNX models in ``stages/models/``),
+    merged with the class-agnostic regions that stand on the floor. Empty: regions only."""
+    detector_thresholds: dict = dataclasses.field(default_factory=dict)
+    """Score thresholds per detector (defaults: centernet 0.3, objectron 0.15)."""
+    depth_backend: str = "geometric"
+    """``geometric`` (floor plane, objects' floor-contact planes, the person as a depth probe) or
+    ``onnx`` (``depth_model``, aligned in scale and shift to the geometric floor and objects)."""
+    depth_model: str | None = None
+    """An ONNX monocular depth model (input 1x3xSxS RGB, output relative inverse depth)."""
+    depth_person_probe: bool = True
+    """Move each object's depth to agree with where the raw body is seen in front of or hidden
+    behind it."""
+    furniture: str | None = None
+    """The furniture catalogue for retrieval: a Sweet Home 3D catalogue folder or its cache
+    (.npz). None: the shipped CC0 catalogue (``scenemi/assets/furniture_cc0.npz``)."""
+    objects_external_command: str | None = None
+    """A command template that turns one object's crop into a mesh (``{crop}``, ``{mask}``,
+    ``{mesh}`` replaced by paths). None: catalogue retrieval and extrusion only."""
+    scene_sdf_step: float = 0.05
+    """Spacing (metres) of the assembled scene's signed-distance grid (``scene/sdf.npz``)."""
 
 
 _SCHEMA_CACHE: dict | None = None
@@ -104,7 +125,13 @@ def schema() -> dict:
 
 def default_config() -> dict:
     """Every key that has a default, with that default (``videos`` has none)."""
-    return {f.name: f.default for f in dataclasses.fields(Config) if f.name != "videos"}
+    out = {}
+    for f in dataclasses.fields(Config):
+        if f.name == "videos":
+            continue
+        v = f.default_factory() if f.default is dataclasses.MISSING else f.default
+        out[f.name] = list(v) if isinstance(v, tuple) else v
+    return out
 
 
 def _read(source: Mapping | str | os.PathLike | None) -> tuple[dict, str | None]:

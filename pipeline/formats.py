@@ -33,20 +33,28 @@ def _positive_int(v) -> bool:
     return isinstance(v, int) and not isinstance(v, bool) and v > 0
 
 
+def read_json_record(path: str | os.PathLike, made_by: str) -> dict:
+    """A small JSON record (an object) that stage ``made_by`` writes; InputError naming the file
+    when it is missing, unreadable or not an object."""
+    path = Path(path)
+    try:
+        rec = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError(path, f"no such file (run the {made_by} stage first)") from None
+    except (OSError, ValueError) as e:
+        raise InputError(path, f"not a readable {path.name} ({e})") from None
+    if not isinstance(rec, dict):
+        raise InputError(path, f"not a {path.name} record (expected a JSON object)")
+    return rec
+
+
 def read_video_json(path: str | os.PathLike) -> dict:
     """``frames/video.json`` as a dict, checked: ``n_frames``, ``width``, ``height`` positive
     integers, ``fps`` a positive number, ``frame_times`` (when present) one per frame; older or
     hand-written records get ``source_width/height`` = the frame size and ``frame_times`` =
     ``i / fps``."""
     path = Path(path)
-    try:
-        rec = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError(path, "no such file (run the frames stage first)") from None
-    except (OSError, ValueError) as e:
-        raise InputError(path, f"not a readable video.json ({e})") from None
-    if not isinstance(rec, dict):
-        raise InputError(path, "not a video.json record (expected a JSON object)")
+    rec = read_json_record(path, "frames")
     for k in ("n_frames", "width", "height"):
         if not _positive_int(rec.get(k)):
             raise InputError(path, f"'{k}' missing or not a positive integer")
@@ -78,3 +86,30 @@ def read_rule_seconds(path) -> float | None:
             return float(next(csv.DictReader(f, delimiter="\t"))["s"])
     except (OSError, StopIteration, KeyError, ValueError):
         return None
+
+
+def read_camera_json(path: str | os.PathLike) -> dict:
+    """``camera/camera.json`` (written by :mod:`stages.calibrate`) as a dict, checked: ``K`` a 3x3,
+    ``width``/``height`` positive integers, ``cam2world`` one 4x4 or one per frame with orthonormal
+    rotations. Adds ``K_array`` (3, 3) and ``cam2world_array`` ((4, 4) or (T, 4, 4)) as numpy."""
+    import numpy as np
+
+    path = Path(path)
+    rec = read_json_record(path, "calibrate")
+    for k in ("width", "height"):
+        if not _positive_int(rec.get(k)):
+            raise InputError(path, f"'{k}' missing or not a positive integer")
+    try:
+        K = np.asarray(rec["K"], dtype=np.float64)
+        M = np.asarray(rec["cam2world"], dtype=np.float64)
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(path, f"'K' and 'cam2world' must be numeric matrices ({e})") from None
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise InputError(path, f"'K' must be a 3x3 intrinsic matrix with positive focal lengths, got {K.tolist()}")
+    if M.shape[-2:] != (4, 4) or M.ndim not in (2, 3) or not np.isfinite(M).all():
+        raise InputError(path, f"'cam2world' must be one 4x4 or a list of them, got shape {M.shape}")
+    R = M[..., :3, :3]
+    if np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max() > 1e-4:
+        raise InputError(path, "cam2world rotations are not orthonormal")
+    rec["K_array"], rec["cam2world_array"] = K, M
+    return rec

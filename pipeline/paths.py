@@ -8,10 +8,11 @@ rules take their paths from here, so the layout is changed in one place only::
     <results>/<video>/frames/000000.jpg ...   frames/video.json, frames/preview.jpg
     <results>/<video>/segment/
     <results>/<video>/camera/camera.json
-    <results>/<video>/depth/
+    <results>/<video>/detect/objects.json     + masks/, floor.png, overlay.jpg
+    <results>/<video>/depth/depth.npz         + depth.png
     <results>/<video>/hmr/motion_raw.npz
-    <results>/<video>/objects/
-    <results>/<video>/scene/
+    <results>/<video>/objects/objects.json    + one mesh per object, overlay.jpg
+    <results>/<video>/scene/                  scene.glb, scene.ply, sdf.npz, objects.json, preview.png
     <results>/<video>/keyframes/keyframes.npz
     <results>/<video>/refine/motion.npz
     <results>/<video>/eval/metrics.json
@@ -56,14 +57,24 @@ _ARTIFACTS: dict[str, tuple[str, str | None]] = {
     "camera_json": ("camera", "camera.json"),
     "floor_plot": ("camera", "floor_fit.png"),
     "camera_motion_plot": ("camera", "camera_motion.png"),
+    "detect_dir": ("detect", None),
+    "detect_json": ("detect", "objects.json"),
     "depth_dir": ("depth", None),
+    "depth_npz": ("depth", "depth.npz"),
+    "depth_png": ("depth", "depth.png"),
     "landmarks": ("hmr", "landmarks.npz"),
     "motion_cam": ("hmr", "motion_cam.npz"),
     "motion_raw": ("hmr", "motion_raw.npz"),
     "motion_raw_bvh": ("hmr", "motion_raw.bvh"),
     "hmr_overlay": ("hmr", "overlay.mp4"),
     "objects_dir": ("objects", None),
+    "objects_json": ("objects", "objects.json"),
     "scene_dir": ("scene", None),
+    "scene_glb": ("scene", "scene.glb"),
+    "scene_ply": ("scene", "scene.ply"),
+    "scene_sdf": ("scene", "sdf.npz"),
+    "scene_json": ("scene", "objects.json"),
+    "scene_preview": ("scene", "preview.png"),
     "keyframes": ("keyframes", "keyframes.npz"),
     "motion_refined": ("refine", "motion.npz"),
     "metrics_json": ("eval", "metrics.json"),
@@ -154,9 +165,25 @@ class Layout:
         """``camera/camera.json``: K, size, static, cam2world, floor, camera_height, method."""
         return self._artifact("camera_json", video)
 
+    def detect_dir(self, video: str) -> Path:
+        """``detect/``: objects.json, masks/objNN.png, floor.png, overlay.jpg."""
+        return self._artifact("detect_dir", video)
+
+    def detect_json(self, video: str) -> Path:
+        """``detect/objects.json``: the objects found in the image (label, score, box, mask)."""
+        return self._artifact("detect_json", video)
+
     def depth_dir(self, video: str) -> Path:
         """``depth/``: depth.npz (metres) + depth.png."""
         return self._artifact("depth_dir", video)
+
+    def depth_npz(self, video: str) -> Path:
+        """``depth/depth.npz``: depth (H, W) metres along the camera z axis, its source per pixel."""
+        return self._artifact("depth_npz", video)
+
+    def depth_png(self, video: str) -> Path:
+        """``depth/depth.png``: the depth map in colour."""
+        return self._artifact("depth_png", video)
 
     def landmarks(self, video: str) -> Path:
         """``hmr/landmarks.npz``: BlazePose 2D/3D landmarks per frame, SMPL-22 joints (camera frame)."""
@@ -182,9 +209,33 @@ class Layout:
         """``objects/``: one mesh per object + objects.json."""
         return self._artifact("objects_dir", video)
 
+    def objects_json(self, video: str) -> Path:
+        """``objects/objects.json``: per object its mesh, pose, size, source and fit."""
+        return self._artifact("objects_json", video)
+
     def scene_dir(self, video: str) -> Path:
-        """``scene/``: scene.glb, scene.ply, sdf.npz, preview.png."""
+        """``scene/``: scene.glb, scene.ply, sdf.npz, objects.json, preview.png."""
         return self._artifact("scene_dir", video)
+
+    def scene_glb(self, video: str) -> Path:
+        """``scene/scene.glb``: the scene, one named node per object and the floor (world frame)."""
+        return self._artifact("scene_glb", video)
+
+    def scene_ply(self, video: str) -> Path:
+        """``scene/scene.ply``: every object merged into one mesh (world frame)."""
+        return self._artifact("scene_ply", video)
+
+    def scene_sdf(self, video: str) -> Path:
+        """``scene/sdf.npz``: signed distance grid (negative inside), ``scenemi.core.scene`` reads it."""
+        return self._artifact("scene_sdf", video)
+
+    def scene_json(self, video: str) -> Path:
+        """``scene/objects.json``: the objects as placed, and the floor."""
+        return self._artifact("scene_json", video)
+
+    def scene_preview(self, video: str) -> Path:
+        """``scene/preview.png``: the scene over the background plate, and a top view with the path."""
+        return self._artifact("scene_preview", video)
 
     def keyframes(self, video: str) -> Path:
         """``keyframes/keyframes.npz``."""

@@ -15,7 +15,9 @@ def test_defaults_applied():
                    "image_fps": 30, "jpeg_quality": 95, "resize_max": None, "intrinsics": None,
                    "calibration_file": None, "fov_prior_deg": 60.0, "static_camera": "auto",
                    "pose_model_complexity": 1, "min_pose_confidence": 0.5, "mask_threshold": 0.5,
-                       "subject_height_m": None}
+                   "subject_height_m": None, "detectors": ["centernet", "objectron"], "detector_thresholds": {},
+                   "depth_backend": "geometric", "depth_model": None, "depth_person_probe": True,
+                   "furniture": None, "objects_external_command": None, "scene_sdf_step": 0.05}
     assert "videos" not in default_config()
 
 
@@ -74,7 +76,8 @@ def test_null_strings_from_the_command_line():
 
 def test_schema_and_dataclass_agree():
     props = schema()["properties"]
-    fields = {f.name: f.default for f in dataclasses.fields(Config)}
+    fields = {k: v for k, v in default_config().items()}
+    fields["videos"] = None
     assert set(props) == set(fields)
     for k, sub in props.items():
         assert sub.get("description"), k

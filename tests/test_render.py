@@ -258,3 +258,177 @@ def test_shipped_sample_is_what_the_renderer_draws(fixtures):
     assert ok
     diff = np.abs(frame[:, :, ::-1].astype(int) - ours.astype(int))
     assert diff.mean() < 4.0 and np.percentile(diff, 99) < 30     # H.264 at CRF 28, yuv420p
+
+
+# ------------------------------------------------------------------------------ furniture
+RED = (1.0, 0.0, 0.0)
+
+
+def _red_box(size, pos, yaw=0.0, name="b"):
+    return render.PlacedItem(render.box_item(size), yaw, pos, RED, "box", name)
+
+
+def _red_mask(img):
+    f = img.astype(int)
+    return (f[..., 0] > 60) & (f[..., 1] < 12) & (f[..., 2] < 12)
+
+
+def test_furniture_lands_where_it_projects_lit_and_shadowed():
+    # from the right and above: the shadow (cast toward +x, +y) lies in view
+    c2w = render.look_at(np.array([2.5, -3.0, 3.0]), np.array([0.3, 0.3, 0.3]))
+    room = render.Room(wall_y=3.0, texture="none")
+    box = _red_box((0.8, 0.5, 0.6), (0.3, 0.2), yaw=30.0)
+    img = render.render_clip(None, c2w, K, W, H, room=room, furniture=[box])[0]
+    empty = render.render_clip(None, c2w, K, W, H, room=room)[0]
+    red = _red_mask(img)
+    # the silhouette of a convex item: the convex hull of its projected corners
+    uv = render.project(box.world_vertices(), K, np.linalg.inv(c2w))[:, :2]
+    hull = cv2.convexHull(np.round(uv * 16).astype(np.int32))
+    sil = np.zeros((H, W), np.uint8)
+    cv2.fillConvexPoly(sil, hull, 1, lineType=cv2.LINE_8, shift=4)
+    sil = sil.astype(bool)
+    iou = (red & sil).sum() / (red | sil).sum()
+    assert iou > 0.85, iou
+    assert not (red & ~cv2.dilate(sil.astype(np.uint8), np.ones((3, 3))).astype(bool)).any()
+    # lit like the body (Lambert, one light plus ambient): the top face (normal +z) has the
+    # colour times AMBIENT + DIFFUSE * LIGHT_z, the sides are darker
+    R = img[..., 0].astype(int)
+    V = box.world_vertices()
+    top_face = np.zeros((H, W), np.uint8)
+    cv2.fillConvexPoly(top_face, cv2.convexHull(np.round(uv[V[:, 2] > 0.5] * 16).astype(np.int32)), 1, shift=4)
+    inner = cv2.erode(top_face, np.ones((3, 3))).astype(bool)
+    assert inner.sum() > 20
+    lit = 255 * (render.AMBIENT + render.DIFFUSE * render.LIGHT[2])
+    assert np.median(R[inner]) == pytest.approx(lit, abs=2)
+    assert np.median(R[red & ~top_face.astype(bool)]) < lit - 30
+    # its shadow darkens the floor beside it by SHADOW, nothing else changes outside it
+    diff = np.abs(img.astype(int) - empty.astype(int)).sum(-1) > 0
+    shadow = diff & ~cv2.dilate(sil.astype(np.uint8), np.ones((3, 3))).astype(bool)
+    assert shadow.sum() > 20
+    ratio = img[shadow].astype(float).sum(-1) / np.maximum(empty[shadow].astype(float).sum(-1), 1)
+    assert np.median(ratio) == pytest.approx(render.SHADOW, abs=0.03)
+    # no furniture, or an empty list: the render of before
+    assert np.array_equal(render.render_clip(None, c2w, K, W, H, room=room, furniture=[])[0], empty)
+
+
+@pytest.mark.parametrize("where", ["front", "behind"])
+def test_body_and_furniture_occlude_each_other(where):
+    m = standing()
+    c2w = front_camera()
+    room = render.Room(wall_y=3.0, texture="none")
+    y = -1.0 if where == "front" else 1.0         # the body stands at y = 0, the camera at y = -4
+    box = _red_box((1.0, 0.3, 1.3), (0.0, y))
+    img = render.render_clip(m, c2w, K, W, H, room=room, furniture=[box])[0]
+    body_only = render.render_clip(m, c2w, K, W, H, room=room)[0]
+    J = render.project(m.joints[0], K, np.linalg.inv(c2w))
+    red = _red_mask(img)
+    for name in ("pelvis", "spine2", "l_knee", "r_knee"):
+        u, v = (int(round(c)) for c in J[JOINT_NAMES.index(name), :2])
+        assert red[v, u] == (where == "front"), name
+        if where == "behind":        # the body as drawn without the box
+            assert np.array_equal(img[v, u], body_only[v, u])
+    assert red.sum() > 100           # the box shows beside the body in both cases
+    # a box in front of the body hides the body where they overlap: the same pixels as alone
+    alone = render.render_clip(None, c2w, K, W, H, room=room, furniture=[box])[0]
+    if where == "front":
+        assert np.array_equal(img[red], alone[red])
+
+
+def test_scene_truth_files(tmp_path, fixtures):
+    motion = import_motion(fixtures / "mocap" / "cmu_01_01_excerpt.bvh").slice(0, 2)
+    c = motion.joints[:, 0, :2].mean(0)
+    cam = render.look_at(np.array([c[0] + 0.5, c[1] - 4.0, 1.6]), np.r_[c, 0.7])
+    room = render.Room(wall_y=float(c[1]) + 3.0, texture="checker")
+    items = [_red_box((0.6, 0.4, 0.4), (c[0] + 1.2, c[1] + 0.8), 20.0, "box"),
+             render.PlacedItem(render.box_item((0.5, 0.5, 0.7), id="b2"), 45.0, (c[0] - 1.2, c[1] + 0.5),
+                               (0.2, 0.4, 0.7), "table", "low")]
+    out = render.write_clip("tiny", motion, cam, K, W, H, tmp_path / "v", tmp_path / "gt", room=room,
+                            furniture=items, catalogue={"name": "test"})
+    gt = tmp_path / "gt"
+    cam_rec = json.loads((gt / "tiny.camera.json").read_text())
+    assert cam_rec["scene"] == "tiny.scene.json" and out["scene"] == gt / "tiny.scene.json"
+    rec = json.loads((gt / "tiny.scene.json").read_text())
+    assert rec["frame"] == "world" and rec["floor_z"] == 0.0 and rec["mesh"] == "tiny.scene.ply"
+    assert [o["id"] for o in rec["objects"]] == ["box", "low"]
+    a, b = rec["objects"]
+    assert a["label"] == "box" and a["catalogue_id"] is None and b["label"] == "table"
+    assert set(a) >= {"id", "catalogue_id", "label", "yaw_deg", "centre", "size", "pose"}
+    assert a["symmetry_deg"] == 180 and b["symmetry_deg"] == 90
+    P = np.array(b["pose"])
+    assert np.allclose(P[:3, :3], _rz(45.0)) and np.allclose(P[:3, 3], [c[0] - 1.2, c[1] + 0.5, 0.0])
+    assert np.allclose(b["centre"], [c[0] - 1.2, c[1] + 0.5, 0.35]) and np.allclose(b["size"], [0.5, 0.5, 0.7])
+    import trimesh
+
+    mesh = trimesh.load(gt / "tiny.scene.ply", force="mesh", process=False)
+    assert np.allclose(mesh.vertices, np.concatenate([p.world_vertices() for p in items]), atol=1e-5)
+    assert mesh.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-6)       # standing on the floor
+    # signed distance: negative inside an item, the gap outside
+    d = render.furniture_sdf(items, [[c[0] - 1.2, c[1] + 0.5, 0.3], [c[0] - 1.2, c[1] + 0.5, 1.0]])
+    assert d[0] < 0 and d[1] == pytest.approx(0.3, abs=1e-3)
+    # without furniture: no scene files, no "scene" key
+    render.write_clip("bare", motion, cam, K, W, H, tmp_path / "v", gt, room=room)
+    assert "scene" not in json.loads((gt / "bare.camera.json").read_text())
+    assert not (gt / "bare.scene.json").exists()
+
+
+@pytest.mark.parametrize("clip", ["scene_room", "scene_side"])
+def test_shipped_scene_clip_is_what_its_truth_says(fixtures, clip):
+    """samples/scene/<clip>.mp4 against its truth: the items (rebuilt from <clip>.scene.ply, one
+    per face colour) stand on the floor, the true body keeps clear of them, and frame 0 re-rendered
+    from the truth files is the video's frame 0 (H.264)."""
+    import trimesh
+
+    from scenemi.core.scene import Scene
+
+    repo = fixtures.parents[1]
+    gt = repo / "samples" / "ground_truth"
+    video = repo / "samples" / "scene" / f"{clip}.mp4"
+    cam = json.loads((gt / f"{clip}.camera.json").read_text())
+    rec = json.loads((gt / f"{clip}.scene.json").read_text())
+    assert video.stat().st_size < 1.5e6 and cam["scene"] == f"{clip}.scene.json" and cam["static"]
+    assert 60 <= cam["n_frames"] <= 120 and (cam["width"], cam["height"]) == (640, 360)
+    assert len(rec["objects"]) >= 3 and rec["floor_z"] == 0.0
+    for o in rec["objects"]:
+        P = np.array(o["pose"])
+        assert np.allclose(P[:3, :3], _rz(o["yaw_deg"])) and P[2, 3] == 0.0
+        assert np.allclose(o["centre"], P[:3, 3] + [0, 0, o["size"][2] / 2])
+    mesh = trimesh.load(gt / rec["mesh"], force="mesh", process=False)
+    colours = mesh.visual.face_colors[:, :3]
+    keys, inverse = np.unique(colours, axis=0, return_inverse=True)
+    assert len(keys) == len(rec["objects"])
+    items = []
+    for k in range(len(keys)):
+        sub = mesh.submesh([np.flatnonzero(inverse.ravel() == k)], append=True)
+        assert sub.vertices[:, 2].min() == pytest.approx(0.0, abs=1e-6)      # on the floor, not in it
+        item = render.box_item((1, 1, 1))
+        item.vertices, item.faces = np.asarray(sub.vertices, np.float32), np.asarray(sub.faces, np.int32)
+        items.append(render.PlacedItem(item, 0.0, (0.0, 0.0), tuple(keys[k] / 255.0)))
+    motion = load_motion(gt / f"{clip}.motion.npz")
+    verts, _ = render.posed_vertices(motion.slice(0, len(motion)))
+    assert len(verts) == cam["n_frames"]
+    d = Scene.from_mesh(mesh).sdf(verts[::10, ::4].reshape(-1, 3))
+    assert d.min() > 0.09                                                    # nothing intersects
+    room = render.Room(wall_y=cam["wall"]["y"], texture=cam["texture"], seed=cam["texture_seed"])
+    from helpers import load_script
+
+    script = load_script("scripts/make_sample_video.py")
+    ours = render.render_clip(motion.slice(0, 1), np.array(cam["cam2world"]), np.array(cam["K"]), 640, 360,
+                              room=room, ss=script.BODY_SS, bg_ss=script.BG_SS, furniture=items)[0]
+    cap = cv2.VideoCapture(str(video))
+    ok, frame = cap.read()
+    assert ok
+    diff = np.abs(frame[:, :, ::-1].astype(int) - ours.astype(int))
+    assert diff.mean() < 4.0 and np.percentile(diff, 99) < 30
+
+
+def test_furniture_with_a_moving_camera():
+    """Frame i of a moving camera with furniture is the static render from camera i."""
+    m = standing(2)
+    cams = np.stack([front_camera(x) for x in (0.0, 0.4)])
+    room = render.Room(wall_y=3.0, texture="none")
+    box = [_red_box((0.6, 0.4, 0.5), (0.7, -0.5), 15.0)]
+    frames = render.render_clip(m, cams, K, W, H, room=room, furniture=box)
+    for i in (0, 1):
+        alone = render.render_clip(m.slice(i, i + 1), cams[i], K, W, H, room=room, furniture=box)[0]
+        assert np.array_equal(frames[i], alone)
+    assert not np.array_equal(_red_mask(frames[0]), _red_mask(frames[1]))

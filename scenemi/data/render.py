@@ -29,10 +29,25 @@ surfaces do not alias into shimmer when the camera moves. Being band-limited so,
 evaluated once per output pixel; coverage, checker edges and lines per sub-pixel. Speed on one
 CPU core: about 0.5 s per 640x360 frame at 2x2 supersampling with a moving camera.
 
+Furniture (``furniture=`` of :func:`render_clip` / :func:`write_clip`): a list of
+:class:`PlacedItem`, each a catalogue item (:class:`scenemi.data.rooms.FurnitureItem`: object
+frame, metres, z up, base z = 0, centred, front +y) or a built box (:func:`box_item`), turned by a
+yaw about z and set on the floor at (x, y): world = Rz(yaw) object + (x, y, 0). The items are
+z-buffered with the body in the same supersampled buffer, each face flat-shaded in the item's
+colour under the body's light (Lambert, same ambient and diffuse terms), so the body hides an item
+behind it and an item hides the body behind it; they cast hard shadows on the floor along the same
+light. Not modelled: shadows on the furniture or on the body, and the items' shadows on the wall.
+A static camera rasterises the furniture once (:func:`furniture_layer`), a moving one every frame.
+Without furniture every code path and byte is the one of before. The ground truth of a furnished
+clip adds ``<name>.scene.json`` (:func:`scene_record`: per item its id, catalogue id, label, yaw,
+bounding-box centre, size, 4x4 pose object -> world, turn symmetry) and ``<name>.scene.ply`` (the
+items merged, world frame, face colours); :func:`furniture_sdf` is their signed distance.
+
 Camera paths (:func:`tracking_path`, :func:`handheld_path`, :func:`pan_path`) return (T, 4, 4)
 cam2world stacks; :func:`path_stats` measures a path; :func:`render_clip` renders frames;
 :func:`write_clip` renders, encodes and writes the ground truth (``<name>.camera.json``,
-``<name>.motion.npz``). Deterministic: the same inputs and numpy/ffmpeg builds give the same bytes.
+``<name>.motion.npz``, with furniture also the scene files). Deterministic: the same inputs and
+numpy/ffmpeg builds give the same bytes.
 """
 from __future__ import annotations
 
@@ -370,32 +385,55 @@ def outward_sign(V: np.ndarray, faces: np.ndarray) -> float:
 
 
 def render_frame(V, faces, sign, K, cam2world, width: int, height: int, room: Room | None = None,
-                 s: int = 2, background=None) -> np.ndarray:
+                 s: int = 2, background=None, furniture=None) -> np.ndarray:
     """One frame (H, W, 3) uint8 RGB: the body ``V`` (V, 3) world vertices, or none (``V=None``).
 
     ``cam2world`` is this frame's camera. ``background`` is a precomputed
     :func:`render_background` result at ``s`` times for that same camera (a static camera reuses
     it); without one the floor and wall are ray-cast here for this frame's camera at ``s`` times.
+    ``furniture``: placed items (a list of :class:`PlacedItem`) or their precomputed
+    :class:`FurnitureLayer` for this camera at ``s`` times (a static camera reuses it); they share
+    the z-buffer with the body and cast shadows on the floor with it.
     """
     room = Room() if room is None else room
     if background is None:
         background = render_background(K, cam2world, width, height, room, s)
     bg_rgb, bg_depth, bg_floor = background
+    if furniture is not None and not isinstance(furniture, FurnitureLayer):
+        furniture = (furniture_layer(furniture, K, cam2world, width, height, s, background)
+                     if len(furniture) else None)
     w2c = np.linalg.inv(cam2world)
     h, w = height * s, width * s
     Ks = scaled(K, s)
     rgb = bg_rgb.reshape(-1, 3).copy()
-    if V is not None:
-        # shadow: the body flattened onto z = 0 along the light, drawn on visible floor only
-        Vs = V - (V[:, 2:3] / LIGHT[2]) * LIGHT
-        Vs[:, 2] = 0.0
-        pix, _, _, _ = rasterize(project(Vs, Ks, w2c), faces, h, w)
-        shade = np.ones(h * w)
-        shade[np.unique(pix)] = SHADOW
+    limit = bg_depth.reshape(-1)
+    if furniture is not None:
+        # the furniture's shadows (and the body's, below) darken the visible floor once
+        shade = np.where(furniture.shadow, SHADOW, 1.0)
+        if V is not None:
+            Vs = V - (V[:, 2:3] / LIGHT[2]) * LIGHT
+            Vs[:, 2] = 0.0
+            pix, _, _, _ = rasterize(project(Vs, Ks, w2c), faces, h, w)
+            shade[np.unique(pix)] = SHADOW
         rgb *= (1.0 - bg_floor.reshape(-1) * (1.0 - shade))[:, None]
+        cover = np.isfinite(furniture.depth)
+        rgb[cover] = furniture.rgb[cover]
+        limit = np.minimum(limit, furniture.depth)
+        shadow_done = True
+    else:
+        shadow_done = False
+    if V is not None:
+        if not shadow_done:
+            # shadow: the body flattened onto z = 0 along the light, drawn on visible floor only
+            Vs = V - (V[:, 2:3] / LIGHT[2]) * LIGHT
+            Vs[:, 2] = 0.0
+            pix, _, _, _ = rasterize(project(Vs, Ks, w2c), faces, h, w)
+            shade = np.ones(h * w)
+            shade[np.unique(pix)] = SHADOW
+            rgb *= (1.0 - bg_floor.reshape(-1) * (1.0 - shade))[:, None]
         # body
         pix, fi, bary, depth = rasterize(project(V, Ks, w2c), faces, h, w)
-        front = depth < bg_depth.reshape(-1)[pix]
+        front = depth < limit[pix]
         pix, fi, bary, depth = pix[front], fi[front], bary[front], depth[front]
         sel = nearest(pix, depth)
         pix, fi, bary = pix[sel], fi[sel], bary[sel]
@@ -433,17 +471,20 @@ def posed_vertices(motion, body=None):
 
 def render_clip(motion, cam2world, K, width: int, height: int, *, texture: str = "checker+noise",
                 seed: int = 0, room: Room | None = None, ss: int = 2, bg_ss: int | None = None,
-                body=None, n_frames: int | None = None) -> list[np.ndarray]:
+                body=None, n_frames: int | None = None, furniture=None) -> list[np.ndarray]:
     """Render ``motion`` (a :class:`scenemi.core.motion.Motion`, or None for the empty room).
 
     ``cam2world``: one 4x4 (static) or (T, 4, 4), one camera per motion frame. ``room`` overrides
     ``texture``/``seed`` (default room: wall at y = 2.5). ``ss``: supersampling of the frame;
     ``bg_ss``: of the background when the camera is static (computed once, then resolved to
     ``ss``); a moving camera's background is ray-cast per frame at ``ss``. ``n_frames``: length
-    when ``motion`` is None. Returns a list of (height, width, 3) uint8 RGB frames, frame i =
-    motion frame i.
+    when ``motion`` is None. ``furniture``: a list of :class:`PlacedItem` standing in the room in
+    every frame (rasterised once for a static camera, per frame for a moving one); None or empty:
+    the room alone, exactly as before furniture existed. Returns a list of (height, width, 3)
+    uint8 RGB frames, frame i = motion frame i.
     """
     room = Room(texture=texture, seed=seed) if room is None else room
+    furniture = list(furniture) if furniture else None
     if motion is not None:
         verts, faces = posed_vertices(motion, body)
         T = len(verts)
@@ -454,9 +495,247 @@ def render_clip(motion, cam2world, K, width: int, height: int, *, texture: str =
         T, verts, faces, sign = n_frames, [None] * n_frames, None, 1.0
     M = _as_stack(cam2world, T)
     bg = None
+    layer = furniture
     if _is_static(M):
         bg = render_background(K, M[0], width, height, room, bg_ss or ss, ss)
-    return [render_frame(verts[i], faces, sign, K, M[i], width, height, room, ss, bg) for i in range(T)]
+        if furniture:
+            layer = furniture_layer(furniture, K, M[0], width, height, ss, bg)
+    return [render_frame(verts[i], faces, sign, K, M[i], width, height, room, ss, bg, layer) for i in range(T)]
+
+
+# ---------------------------------------------------------------------------- furniture
+SYMMETRY_TOL_M = 0.035       # symmetry_deg: 90th percentile of the surface's mismatch when turned
+
+
+def rz(yaw_deg: float) -> np.ndarray:
+    """3x3 rotation by ``yaw_deg`` about the world z axis."""
+    c, s = np.cos(np.radians(yaw_deg)), np.sin(np.radians(yaw_deg))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, eq=False)
+class PlacedItem:
+    """One furniture item standing on the floor of the room.
+
+    ``item``: a :class:`scenemi.data.rooms.FurnitureItem` (or :func:`box_item`), i.e. ``id``,
+    ``kind``, ``size`` (w, d, h), ``vertices`` (V, 3) and ``faces`` in the object frame (metres,
+    z up, base on z = 0, footprint centred on x = y = 0, front toward +y). It is turned by
+    ``yaw_deg`` about z and moved to ``position`` (x, y) on the floor: world = Rz(yaw) object +
+    (x, y, 0), so yaw 0 faces +y (the back wall) and yaw 180 faces -y. ``colour``: its flat RGB
+    colour (0..1), lit like the body. ``label``: the category in the scene file (default the
+    item's kind); ``name``: its id there (default ``obj<index>``).
+    """
+
+    item: object
+    yaw_deg: float = 0.0
+    position: tuple = (0.0, 0.0)
+    colour: tuple = (0.6, 0.6, 0.6)
+    label: str | None = None
+    name: str | None = None
+
+    @property
+    def kind(self) -> str:
+        return self.label or self.item.kind
+
+    @property
+    def faces(self) -> np.ndarray:
+        return np.asarray(self.item.faces, np.int64)
+
+    def pose(self) -> np.ndarray:
+        """4x4 object frame -> world."""
+        m = np.eye(4)
+        m[:3, :3] = rz(self.yaw_deg)
+        m[:2, 3] = self.position
+        return m
+
+    def world_vertices(self) -> np.ndarray:
+        P = self.pose()
+        return np.asarray(self.item.vertices, np.float64) @ P[:3, :3].T + P[:3, 3]
+
+    def to_object(self, points) -> np.ndarray:
+        """World points (N, 3) in the object frame."""
+        P = self.pose()
+        return (np.asarray(points, np.float64).reshape(-1, 3) - P[:3, 3]) @ P[:3, :3]
+
+    def sdf(self, points) -> np.ndarray:
+        """Signed distance (N,) of world points to the item, negative inside (``item.sdf``)."""
+        return np.asarray(self.item.sdf(self.to_object(points)), np.float64)
+
+
+@dataclass(frozen=True)
+class FurnitureLayer:
+    """The furniture rasterised for one camera at the frame's supersampling, flattened pixels:
+    ``depth`` (camera z, inf where no item), ``rgb`` (lit colour), ``shadow`` (the items' shadow
+    on the floor plane, bool; applied to visible floor only)."""
+
+    depth: np.ndarray
+    rgb: np.ndarray
+    shadow: np.ndarray
+
+
+def _furniture_arrays(furniture):
+    """World vertices, faces and per-face lit colours of all items, concatenated."""
+    vs, fs, cols, n = [], [], [], 0
+    for p in furniture:
+        V, F = p.world_vertices(), p.faces
+        fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+        fn *= outward_sign(V, F) / np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-12)
+        lam = np.clip(fn @ LIGHT, 0.0, 1.0)
+        cols.append(np.asarray(p.colour, np.float64) * (AMBIENT + DIFFUSE * lam)[:, None])
+        vs.append(V)
+        fs.append(F + n)
+        n += len(V)
+    return np.concatenate(vs), np.concatenate(fs), np.concatenate(cols)
+
+
+def furniture_layer(furniture, K, cam2world, width: int, height: int, s: int, background) -> FurnitureLayer:
+    """Rasterise the placed items (flat-shaded faces, one directional light plus ambient, as the
+    body) for one camera at ``s`` times, behind-the-wall/floor parts dropped, and their shadow on
+    the floor along the light. ``background``: :func:`render_background` at ``s`` for this camera."""
+    V, F, col = _furniture_arrays(furniture)
+    w2c = np.linalg.inv(cam2world)
+    h, w = height * s, width * s
+    Ks = scaled(K, s)
+    bg_depth = background[1].reshape(-1)
+    pix, fi, _, depth = rasterize(project(V, Ks, w2c), F, h, w)
+    front = depth < bg_depth[pix]
+    pix, fi, depth = pix[front], fi[front], depth[front]
+    sel = nearest(pix, depth)
+    out_depth = np.full(h * w, np.inf)
+    out_rgb = np.zeros((h * w, 3))
+    out_depth[pix[sel]] = depth[sel]
+    out_rgb[pix[sel]] = col[fi[sel]]
+    Vs = V - (V[:, 2:3] / LIGHT[2]) * LIGHT
+    Vs[:, 2] = 0.0
+    spix, _, _, _ = rasterize(project(Vs, Ks, w2c), F, h, w)
+    shadow = np.zeros(h * w, bool)
+    shadow[spix] = True
+    return FurnitureLayer(out_depth, out_rgb, shadow)
+
+
+def box_item(size, id: str = "box", name: str = "Box"):
+    """A closed box (w, d, h) in the object frame (base z = 0, centred), as a
+    :class:`scenemi.data.rooms.FurnitureItem` of kind ``"box"`` (no catalogue mesh)."""
+    import trimesh
+
+    from scenemi.data.rooms.catalogue import FurnitureItem
+
+    size = np.asarray(size, np.float64)
+    m = trimesh.creation.box(extents=size)
+    v = np.asarray(m.vertices, np.float64) + [0.0, 0.0, size[2] / 2.0]
+    return FurnitureItem(id=id, name=name, category="", kind="box", vertices=v.astype(np.float32),
+                         faces=np.asarray(m.faces, np.int32), size=size, top_height=float(size[2]))
+
+
+def furniture_mesh(furniture):
+    """All placed items merged into one ``trimesh.Trimesh`` (world frame; face colours = the
+    items' colours)."""
+    import trimesh
+
+    vs, fs, cs, n = [], [], [], 0
+    for p in furniture:
+        V, F = p.world_vertices(), p.faces
+        vs.append(V)
+        fs.append(F + n)
+        cs.append(np.tile(np.r_[np.round(np.asarray(p.colour) * 255), 255].astype(np.uint8), (len(F), 1)))
+        n += len(V)
+    return trimesh.Trimesh(np.concatenate(vs), np.concatenate(fs), face_colors=np.concatenate(cs), process=False)
+
+
+def furniture_sdf(furniture, points) -> np.ndarray:
+    """Signed distance (N,) of world points to the nearest placed item (negative inside one)."""
+    P = np.asarray(points, np.float64).reshape(-1, 3)
+    out = np.full(len(P), np.inf)
+    for p in furniture:
+        out = np.minimum(out, p.sdf(P))
+    return out
+
+
+def symmetry_deg(item, tol_m: float = SYMMETRY_TOL_M) -> int:
+    """The item's turn symmetry about its vertical axis: 90 when it looks the same turned by
+    90 degrees (a square table, a cube), 180 when turned by 180 (a rectangular table, a
+    bench), else 360 (a chair, a sofa: they have a back). Its surface samples, turned, must lie
+    within ``tol_m`` of the unturned ones (90th percentile); so a yaw error is meaningful only
+    modulo this angle."""
+    from scipy.spatial import cKDTree
+
+    pts = getattr(item, "samples", None)
+    if pts is None:
+        import trimesh
+
+        pts = trimesh.Trimesh(item.vertices, item.faces, process=False).sample(4000, seed=0)
+    pts = np.asarray(pts, np.float64)
+    tree = cKDTree(pts)
+
+    def fits(deg):
+        return float(np.percentile(tree.query(pts @ rz(deg).T)[0], 90)) < tol_m
+
+    if fits(90.0):
+        return 90
+    return 180 if fits(180.0) else 360
+
+
+def scene_record(furniture, video_name: str, mesh_file: str, generator: str = "scenemi.data.render",
+                 catalogue: str | None = None) -> dict:
+    """The ground-truth scene file's content (``<name>.scene.json``): one record per placed item,
+    world frame (z up, floor z = 0, metres): ``id``, ``catalogue_id`` (None for a built box),
+    ``label`` (the item's kind, or ``"box"``), ``name``, ``yaw_deg``, ``centre`` (bounding-box
+    centre: Rz(yaw) (0, 0, h/2) + (x, y, 0)), ``size`` [w, d, h] (object frame), ``pose`` (4x4
+    object -> world), ``top_z``, ``symmetry_deg`` (:func:`symmetry_deg`), ``colour``."""
+    objects = []
+    for i, p in enumerate(furniture):
+        it = p.item
+        size = np.asarray(it.size, np.float64)
+        P = p.pose()
+        centre = P[:3, :3] @ np.array([0.0, 0.0, size[2] / 2.0]) + P[:3, 3]
+        built = getattr(it, "kind", None) == "box"         # box_item: no catalogue mesh
+        objects.append({
+            "id": p.name or f"obj{i:02d}",
+            "catalogue_id": None if built else str(it.id),
+            "label": p.kind,
+            "name": getattr(it, "name", str(it.id)),
+            "yaw_deg": float(p.yaw_deg),
+            "centre": [round(float(x), 9) + 0.0 for x in centre],
+            "size": [round(float(x), 9) for x in size],
+            "pose": (np.round(P, 12) + 0.0).tolist(),
+            "top_z": round(float(size[2]), 9),
+            "symmetry_deg": symmetry_deg(it),
+            "colour": [float(c) for c in p.colour],
+        })
+    return {
+        "description": "ground truth scene of the rendered sample video (not a pipeline input)",
+        "video": video_name,
+        "frame": "world",
+        "units": "m",
+        "floor_z": 0.0,
+        "conventions": {
+            "world": "metres, z up, floor z = 0 (the camera file's and the motion's world frame)",
+            "object": "metres, z up, base on z = 0, footprint centred on x = y = 0, front toward +y",
+            "pose": "4x4 object -> world = [Rz(yaw_deg) | (x, y, 0)]",
+            "symmetry_deg": "the yaw is only defined modulo this (90, 180, or 360 for none)",
+        },
+        "objects": objects,
+        "mesh": mesh_file,
+        "catalogue": catalogue,
+        "generator": generator,
+    }
+
+
+def write_scene_truth(name: str, furniture, truth_dir, video_name: str, generator: str = "scenemi.data.render",
+                      catalogue: str | None = None) -> tuple[Path, Path]:
+    """Write ``truth_dir/<name>.scene.json`` (:func:`scene_record`) and ``<name>.scene.ply`` (the
+    placed items merged, world frame, binary PLY with face colours). Returns both paths."""
+    from scenemi.core.io.atomic import atomic_path, write_text
+
+    truth_dir = Path(truth_dir)
+    ply = truth_dir / f"{name}.scene.ply"
+    rec = scene_record(furniture, video_name, ply.name, generator, catalogue)
+    js = truth_dir / f"{name}.scene.json"
+    write_text(js, compact_json(rec))
+    data = furniture_mesh(furniture).export(file_type="ply", encoding="binary")
+    with atomic_path(ply) as tmp:
+        Path(tmp).write_bytes(data)
+    return js, ply
 
 
 # ------------------------------------------------------------------------------- video
@@ -681,17 +960,21 @@ def camera_record(video_name: str, K, width: int, height: int, cam2world, room: 
 def write_clip(name: str, motion, cam2world, K, width: int, height: int, video_dir, truth_dir, *,
                room: Room, camera_path: dict | None = None, ss: int = 2, bg_ss: int | None = None,
                crf: int = CRF, fps: int = FPS, generator: str = "scenemi.data.render", body=None,
-               motion_source: str | None = None) -> dict:
+               motion_source: str | None = None, furniture=None, catalogue: str | None = None) -> dict:
     """Render ``motion`` and write ``video_dir/<name>.mp4``, ``truth_dir/<name>.camera.json``
     and ``truth_dir/<name>.motion.npz`` (the true motion, frame i = video frame i, world frame
-    = cam2world's). Returns a summary (paths, sizes, codec, path stats)."""
+    = cam2world's). With ``furniture`` (a list of :class:`PlacedItem`) also
+    ``truth_dir/<name>.scene.json`` and ``<name>.scene.ply`` (:func:`write_scene_truth`; the
+    camera file then names it under ``scene``; ``catalogue`` says where the items come from).
+    Returns a summary (paths, sizes, codec, path stats)."""
     from scenemi.core.io.atomic import write_text
     from scenemi.core.motion import save_motion
 
     video_dir, truth_dir = Path(video_dir), Path(truth_dir)
     if abs(float(motion.fps) - fps) > 1e-6:
         raise ValueError(f"the motion is at {motion.fps} fps, the video at {fps}")
-    frames = render_clip(motion, cam2world, K, width, height, room=room, ss=ss, bg_ss=bg_ss, body=body)
+    frames = render_clip(motion, cam2world, K, width, height, room=room, ss=ss, bg_ss=bg_ss, body=body,
+                         furniture=furniture)
     video = video_dir / f"{name}.mp4"
     codec = write_video(frames, video, fps, crf)
     info = {"source": motion_source or motion.meta.get("source", "unknown"), "frames": len(frames),
@@ -702,9 +985,14 @@ def write_clip(name: str, motion, cam2world, K, width: int, height: int, video_d
                         camera_path, generator)
     cam_path = truth_dir / f"{name}.camera.json"
     motion_path = truth_dir / f"{name}.motion.npz"
+    out = {}
+    if furniture:
+        scene_json, scene_ply = write_scene_truth(name, furniture, truth_dir, video.name, generator, catalogue)
+        cam["scene"] = scene_json.name
+        out = {"scene": scene_json, "scene_mesh": scene_ply}
     write_text(cam_path, compact_json(cam))
     save_motion(motion_path, motion, producer=generator, video=video.name, camera=cam_path.name)
-    for p in (video, cam_path, motion_path):
+    for p in (video, cam_path, motion_path, *out.values()):
         p.chmod(0o644)
     return {"video": video, "camera": cam_path, "motion": motion_path, "codec": codec,
-            "bytes": video.stat().st_size, "frames": len(frames), **cam["camera_path"]}
+            "bytes": video.stat().st_size, "frames": len(frames), **out, **cam["camera_path"]}

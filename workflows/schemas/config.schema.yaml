@@ -121,3 +121,51 @@ properties:
       for some videos. It fixes the world's metric scale (the monocular scale comes from the
       body); null: BlazePose's own size (about 1.6 m for every adult). A value outside 0.5-2.5 is
       refused (centimetres are not metres).
+  detectors:
+    type: array
+    items: {enum: [centernet, objectron]}
+    uniqueItems: true
+    default: [centernet, objectron]
+    description: >-
+      Learned object detectors of the detect stage (shipped ONNX models in stages/models/), merged
+      with the class-agnostic regions that stand on the floor. []: regions only.
+  detector_thresholds:
+    type: object
+    additionalProperties: {type: number, minimum: 0, maximum: 1}
+    default: {}
+    description: "Score thresholds per detector, e.g. {centernet: 0.3, objectron: 0.15} (those are the defaults)."
+  depth_backend:
+    enum: [geometric, onnx]
+    default: geometric
+    description: >-
+      geometric: the floor plane and each object's floor-contact plane, checked by the person as a
+      depth probe. onnx: a Depth-Anything-style model (depth_model), aligned in scale and shift to
+      the geometric floor and objects.
+  depth_model:
+    type: [string, "null"]
+    default: null
+    description: An ONNX monocular depth model (input 1x3xSxS RGB, output relative inverse depth), for depth_backend onnx.
+  depth_person_probe:
+    type: boolean
+    default: true
+    description: Move each object's depth to agree with where the raw body is seen in front of or hidden behind it.
+  furniture:
+    type: [string, "null"]
+    default: null
+    description: >-
+      The furniture catalogue the objects stage retrieves meshes from: a Sweet Home 3D catalogue
+      folder (INDEX.tsv + OBJ) or its cache (.npz). null: the shipped CC0 catalogue
+      (scenemi/assets/furniture_cc0.npz, 46 meshes).
+  objects_external_command:
+    type: [string, "null"]
+    default: null
+    description: >-
+      A command template that turns one object's crop into a mesh (e.g. an InstantMesh or
+      Hunyuan3D run on a GPU node): {crop}, {mask} and {mesh} are replaced by paths. null: catalogue
+      retrieval and extrusion only.
+  scene_sdf_step:
+    type: number
+    minimum: 0.01
+    maximum: 0.5
+    default: 0.05
+    description: Spacing (metres) of the assembled scene's signed-distance grid (scene/sdf.npz).

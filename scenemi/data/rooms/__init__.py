@@ -31,7 +31,7 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
-from .catalogue import KINDS, OBJ_TO_OBJECT, SAMPLE_STEP_M, SEAT_KINDS, FurnitureItem, FurnitureLibrary
+from .catalogue import KINDS, OBJ_TO_OBJECT, SAMPLE_STEP_M, SEAT_KINDS, SHIPPED_CATALOGUE, FurnitureItem, FurnitureLibrary
 from .motion import ACTIVITY, analyse_motion, synthetic_sit_motion
 from .placement import PLACEMENT, ROOM_KINDS, NoShortcut, RoomSceneFn, room_scene_fn, synthesize_room
 from .precomputed import PrecomputedRooms, build_room_specs
@@ -41,6 +41,7 @@ from .spec import RoomSpec
 CONSTANTS = MappingProxyType({**PLACEMENT, **ACTIVITY, "sample_step_m": SAMPLE_STEP_M})
 
 __all__ = [
+    "SHIPPED_CATALOGUE",
     "FurnitureItem", "FurnitureLibrary", "RoomSpec", "synthesize_room", "room_scene_fn", "RoomSceneFn",
     "render_room", "analyse_motion", "synthetic_sit_motion", "OBJ_TO_OBJECT", "KINDS", "SEAT_KINDS", "CONSTANTS",
     "NoShortcut", "ROOM_KINDS", "PrecomputedRooms", "build_room_specs",

@@ -50,6 +50,9 @@ _KIND_WORDS = (
 )
 SAMPLE_STEP_M = 0.025     # an item's surface samples (the placement's approximate gaps): one per cell
 _CACHE_FORMAT = "scenemi-furniture-cache"
+#: The catalogue that ships with the package: the 46 CC0 meshes of Sweet Home 3D's BlendSwap-CC-0
+#: catalogue as a cache (``scripts/build_furniture_asset.py`` rebuilds it).
+SHIPPED_CATALOGUE = Path(__file__).resolve().parents[2] / "assets" / "furniture_cc0.npz"
 _CACHE_VERSION = 1
 
 
@@ -304,8 +307,10 @@ class FurnitureLibrary:
                   vertex_offsets=vo.astype(np.int64), face_offsets=fo.astype(np.int64))
 
     @classmethod
-    def open(cls, path: str | os.PathLike) -> "FurnitureLibrary":
-        """A cache file (:meth:`from_cache`) or a catalogue folder (:meth:`load`)."""
+    def open(cls, path: str | os.PathLike | None = None) -> "FurnitureLibrary":
+        """A cache file (:meth:`from_cache`) or a catalogue folder (:meth:`load`); None: the
+        shipped catalogue (:data:`SHIPPED_CATALOGUE`)."""
+        path = SHIPPED_CATALOGUE if path is None else path
         return cls.from_cache(path) if Path(path).is_file() else cls.load(path)
 
     @classmethod

@@ -1,0 +1,230 @@
+"""Stage ``detect``: the objects of the room in the picture, from two sources merged.
+
+Output folder ``out_dir`` (``<results>/<video>/detect/``), published atomically::
+
+    objects.json        {"image", "width", "height", "camera_frame", "objects": [{"id", "label",
+                         "label_source", "score", "box", "mask", "mask_area", "sources",
+                         "touches_frame"}], "floor_mask", "n_objects", "floor": {...}, "meta"}
+    masks/obj00.png     one 8-bit mask per object (255 = object), full image size
+    floor.png           the floor's mask
+    overlay.jpg         the image with the floor tinted and each object outlined and labelled
+
+The image is the background plate (``segment/background.jpg``) for a static camera; for a moving
+one, frame 0 with its person mask left out (the plate of a moving camera mixes views).
+
+Sources (:mod:`stages.detect.regions` for the first):
+
+1. **Regions** (class-agnostic, the default's backbone): the floor grown from the raw motion's
+   foot contacts, and the non-floor regions whose lower edge meets it. Label ``unknown`` unless a
+   detector names it; score: the fraction of its lower edge that meets the floor (or the frame).
+2. **Learned detectors** (:mod:`stages.detect.learned`: CenterNet COCO-80 and MediaPipe's
+   Objectron SSD, ONNX, config ``detectors``). Each detection's box becomes a mask by GrabCut;
+   one that overlaps a region (mask IoU >= ``MERGE_IOU`` or most of it inside) names that
+   region, the others become objects of their own. People, and classes that are none of ours
+   (footwear, vehicles), are dropped.
+
+Masks are those of the working copy (640 px), scaled back.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from pipeline.formats import read_camera_json
+from pipeline.logging import get_logger
+from scenemi.core.io.atomic import publish_dir, temp_dir_for, write_json
+from scenemi.errors import InputError
+
+from . import regions as R
+
+PRODUCER = "stages.detect"
+MERGE_IOU = 0.3          # a detection and a region with this mask IoU are one object
+MERGE_INSIDE = 0.6       # ... or with this much of the detection's mask inside the region
+DEFAULT_DETECTORS = ("centernet", "objectron")
+DEFAULT_THRESHOLDS = {"centernet": 0.3, "objectron": 0.15}
+DROP_LABELS = ("person",)
+
+
+def _read_image(path: Path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError(path, "not a readable image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def _image_and_camera(segment_dir: Path, frames_dir: Path | None, cam: dict):
+    """(image, person mask or None, cam2world (4, 4), what it is)."""
+    M = cam["cam2world_array"]
+    if cam.get("static", True) or M.ndim == 2:
+        path = segment_dir / "background.jpg"
+        return _read_image(path), None, (M if M.ndim == 2 else M[0]), "background"
+    if frames_dir is None:
+        raise InputError(segment_dir, "a moving camera needs the frames folder (frame 0 is the image)")
+    img = _read_image(frames_dir / "000000.jpg")
+    pm = cv2.imread(str(segment_dir / "person" / "000000.png"), cv2.IMREAD_GRAYSCALE)
+    return img, (None if pm is None else pm > 127), M[0], "frame 0"
+
+
+def _load_motion_contacts(motion_npz):
+    from scenemi.core.motion import load_motion
+
+    m = load_motion(motion_npz)
+    if m.meta.get("frame", "world") != "world":
+        raise InputError(motion_npz, f"the raw motion must be in the world frame, its meta says {m.meta.get('frame')!r}")
+    return R.foot_contacts(m.joints, m.fps, m.valid)
+
+
+def _learned(img_full: np.ndarray, names, thresholds, log) -> list:
+    """Detections of the configured learned detectors (empty when none is configured)."""
+    if not names:
+        return []
+    from . import learned
+
+    dets = learned.detect_learned(img_full, learned.load_detectors(tuple(names)), thresholds)
+    log.info("detectors %s: %d detections (%s)", ", ".join(names), len(dets),
+             ", ".join(f"{d.label}/{d.raw_label} {d.score:.2f}" for d in dets) or "none")
+    # a detection whose class is none of ours ("Footwear", "Vehicle") can neither name a region
+    # nor stand for furniture of its own
+    return [d for d in dets if d.label not in DROP_LABELS and d.label != "unknown"]
+
+
+def merge(regions: list[tuple[np.ndarray, float, bool]], dets: list, det_masks: list[np.ndarray]) -> list[dict]:
+    """Objects from regions and detections (working-size masks): a detection that overlaps a
+    region names it (the best-scoring detection wins the label); the rest are objects of their
+    own. Returns dicts with 'mask', 'label', 'label_source', 'score', 'sources', 'touches_frame'."""
+    objs = [{"mask": m, "label": "unknown", "label_source": "regions", "score": float(sc), "sources": ["regions"],
+             "touches_frame": bool(t), "_det_score": -1.0} for m, sc, t in regions]
+    for d, dm in zip(dets, det_masks):
+        if not dm.any():
+            continue
+        best, best_key = None, (0.0, 0.0)
+        for o in objs:
+            inter = float((o["mask"] & dm).sum())
+            if not inter:
+                continue
+            iou = inter / float((o["mask"] | dm).sum())
+            inside = inter / float(dm.sum())
+            if (iou >= MERGE_IOU or inside >= MERGE_INSIDE) and (iou, inside) > best_key:
+                best, best_key = o, (iou, inside)
+        if best is None:
+            objs.append({"mask": dm, "label": d.label, "label_source": d.source, "score": float(d.score),
+                         "sources": [d.source], "touches_frame": False, "_det_score": float(d.score)})
+            continue
+        if d.source not in best["sources"]:
+            best["sources"].append(d.source)
+        if d.label != "unknown" and d.score > best["_det_score"]:
+            best.update(label=d.label, label_source=d.source, _det_score=float(d.score),
+                        score=max(best["score"], float(d.score)))
+    for o in objs:
+        o.pop("_det_score")
+    return objs
+
+
+def _overlay(img: np.ndarray, floor: np.ndarray, objs: list[dict]) -> np.ndarray:
+    vis = img.copy()
+    vis[floor] = (0.55 * vis[floor] + np.array([0, 100, 0])).astype(np.uint8)
+    rng = np.random.default_rng(7)
+    fs = 0.45 * max(1.0, img.shape[1] / 640)
+    for o in objs:
+        colour = tuple(int(c) for c in rng.integers(60, 255, 3))
+        m = o["mask"].astype(np.uint8)
+        vis[o["mask"]] = (0.65 * vis[o["mask"]] + 0.35 * np.array(colour)).astype(np.uint8)
+        cnt, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(vis, cnt, -1, colour, 2)
+        x0, y0, x1, y1 = o["box"]
+        text = f"{o['id']} {o['label']} {o['score']:.2f}"
+        cv2.putText(vis, text, (x0 + 2, max(12, y0 + 14)), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(vis, text, (x0 + 2, max(12, y0 + 14)), cv2.FONT_HERSHEY_SIMPLEX, fs, colour, 1, cv2.LINE_AA)
+    return vis
+
+
+def _box(mask: np.ndarray) -> list[int]:
+    ys, xs = np.nonzero(mask)
+    return [int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1]
+
+
+def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_npz: str | os.PathLike,
+        out_dir: str | os.PathLike, cfg: dict | None = None, log: logging.Logger | None = None,
+        frames_dir: str | os.PathLike | None = None) -> dict:
+    """Objects of the picture (see the module docstring). ``cfg``: ``detectors`` (names of
+    :mod:`stages.detect.learned` models; ``[]``: regions only), ``detector_thresholds``
+    ({name: score}). Returns the objects.json record."""
+    cfg = dict(cfg or {})
+    log = log or get_logger(PRODUCER)
+    segment_dir, out_dir = Path(segment_dir), Path(out_dir)
+    t0 = time.perf_counter()
+    cam = read_camera_json(camera_json)
+    img, person, M, what = _image_and_camera(segment_dir, None if frames_dir is None else Path(frames_dir), cam)
+    H, W = img.shape[:2]
+    if (W, H) != (cam["width"], cam["height"]):
+        raise InputError(camera_json, f"camera is {cam['width']}x{cam['height']} but the image is {W}x{H}")
+    s = R.working_scale(W, H)
+    work = R.to_work(img, s)
+    Ks = R.scaled_K(cam["K_array"], s)
+    h, w = work.shape[:2]
+    fdepth = R.floor_depth(Ks, M, w, h)
+    contacts = _load_motion_contacts(motion_npz)
+    uv, z = R.project(contacts, Ks, M) if len(contacts) else (np.zeros((0, 2)), np.zeros(0))
+    floor, finfo = R.floor_mask(work, fdepth, uv[z > 0])
+    log.info("floor: %.0f%% of the picture, grown from %d foot contacts (%s)", 100 * finfo.get("fraction", 0.0),
+             finfo["seeds"], finfo["seed_source"])
+    edge, einfo = R.far_edge(floor)
+    regions = R.object_regions(floor, edge, fdepth, work)
+    if person is not None:   # the person of a moving camera's frame is not furniture
+        pw = R.to_work(person.astype(np.uint8), s, nearest=True).astype(bool)
+        regions = [(m & ~pw, sc, t) for m, sc, t in regions if (m & ~pw).sum() > 0.5 * m.sum()]
+    grown = [(R.grow_region(work, m, floor), sc, t) for m, sc, t in regions]
+    log.info("regions: %d standing on the floor", len(grown))
+
+    names = cfg.get("detectors", list(DEFAULT_DETECTORS))
+    thresholds = {**DEFAULT_THRESHOLDS, **(cfg.get("detector_thresholds") or {})}
+    dets = _learned(img, names, thresholds, log)
+    det_masks = [R.box_mask(work, np.asarray(d.box) * s, floor) for d in dets]
+    objs = merge(grown, dets, det_masks)
+    # full size, sorted left to right so that ids read like the picture
+    for o in objs:
+        o["mask"] = R.to_full(o["mask"], W, H)
+    min_area = R.MIN_REGION_FRAC * W * H
+    objs = [o for o in objs if o["mask"].sum() >= min_area]
+    objs.sort(key=lambda o: _box(o["mask"])[0])
+    for k, o in enumerate(objs):
+        o["id"], o["box"] = f"obj{k:02d}", _box(o["mask"])
+    floor_full = R.to_full(floor, W, H)
+    if not objs:
+        log.warning("no object found in the %s: the scene will be the floor only", what)
+
+    tmp = temp_dir_for(out_dir)
+    try:
+        (tmp / "masks").mkdir()
+        records = []
+        for o in objs:
+            cv2.imwrite(str(tmp / "masks" / f"{o['id']}.png"), o["mask"].astype(np.uint8) * 255)
+            records.append({"id": o["id"], "label": o["label"], "label_source": o["label_source"],
+                            "score": round(float(o["score"]), 4), "box": o["box"], "mask": f"masks/{o['id']}.png",
+                            "mask_area": int(o["mask"].sum()), "sources": o["sources"],
+                            "touches_frame": o["touches_frame"]})
+        cv2.imwrite(str(tmp / "floor.png"), floor_full.astype(np.uint8) * 255)
+        cv2.imwrite(str(tmp / "overlay.jpg"), cv2.cvtColor(_overlay(img, floor_full, objs), cv2.COLOR_RGB2BGR),
+                    [cv2.IMWRITE_JPEG_QUALITY, 88])
+        rec = {"image": what, "width": W, "height": H, "objects": records, "n_objects": len(records),
+               "floor_mask": "floor.png",
+               "floor": {"fraction": finfo.get("fraction", 0.0), "seeds": finfo["seeds"],
+                         "seed_source": finfo["seed_source"], "far_edge": einfo},
+               "detectors": list(names), "detector_thresholds": {k: thresholds[k] for k in names if k in thresholds},
+               "seconds": round(time.perf_counter() - t0, 2),
+               "meta": {"producer": PRODUCER, "camera": str(camera_json), "motion": str(motion_npz)}}
+        write_json(tmp / "objects.json", rec)
+        publish_dir(tmp, out_dir)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    log.info("detect: %d objects (%s) in %.1f s", len(records),
+             ", ".join(f"{r['id']} {r['label']}" for r in records) or "none", rec["seconds"])
+    return rec

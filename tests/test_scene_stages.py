@@ -1,0 +1,205 @@
+"""The scene stages detect (class-agnostic regions), depth and assemble on a ray-cast room with
+exact truth (tests/scene_fixture.py)."""
+import json
+import logging
+
+import cv2
+import numpy as np
+import pytest
+import trimesh
+
+import scene_fixture as F
+from scenemi.errors import InputError
+from stages import assemble, depth
+from stages.detect import regions as R
+from stages.detect import stage as detect
+
+
+def _iou(a, b):
+    return (a & b).sum() / max((a | b).sum(), 1)
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("room")
+    r = F.room(tmp)
+    rec = detect.run(r["segment"], r["camera_json"], r["motion_npz"], tmp / "detect", {"detectors": []})
+    return {**r, "tmp": tmp, "detect": rec}
+
+
+def test_floor_depth_is_the_floor_planes():
+    K, M = F.camera()
+    fd = R.floor_depth(K, M, F.WIDTH, F.HEIGHT)
+    _, truth, label = F.raycast(K, M, boxes=())
+    fl = label == 0
+    assert np.isfinite(fd[fl]).all() and np.allclose(fd[fl], truth[fl], rtol=1e-6)
+    # above the horizon (the top rows of a camera pitched down 15 deg at f = 260 px: the horizon
+    # is 260 tan 15 = 70 px above the centre) no ray meets the floor
+    assert np.isnan(fd[: int(F.HEIGHT / 2 - 260 * np.tan(np.radians(15))) - 2]).all()
+
+
+def test_detect_finds_the_floor_and_every_box(room):
+    rec = room["detect"]
+    floor = cv2.imread(str(room["tmp"] / "detect" / "floor.png"), 0) > 127
+    assert _iou(floor, room["label"] == 0) > 0.95
+    assert rec["n_objects"] == len(F.BOXES) == 2
+    for k in range(len(F.BOXES)):
+        truth = room["label"] == 2 + k
+        best = max(_iou(truth, cv2.imread(str(room["tmp"] / "detect" / o["mask"]), 0) > 127) for o in rec["objects"])
+        assert best > 0.9, (k, best)
+    for o in rec["objects"]:
+        assert o["label"] == "unknown" and o["label_source"] == "regions" and o["score"] > 0.8
+    assert (room["tmp"] / "detect" / "overlay.jpg").stat().st_size > 1000
+
+
+def test_detect_on_an_empty_room_says_floor_only(tmp_path, caplog):
+    r = F.room(tmp_path, boxes=())
+    with caplog.at_level(logging.WARNING):
+        rec = detect.run(r["segment"], r["camera_json"], r["motion_npz"], tmp_path / "detect", {"detectors": []},
+                         log=logging.getLogger("test.detect"))
+    assert rec["n_objects"] == 0 and rec["objects"] == []
+    assert "floor only" in caplog.text
+
+
+def test_detect_bad_inputs_name_the_file(tmp_path):
+    r = F.room(tmp_path)
+    (r["segment"] / "background.jpg").write_bytes(b"not a jpeg")
+    with pytest.raises(InputError, match="background.jpg: not a readable image"):
+        detect.run(r["segment"], r["camera_json"], r["motion_npz"], tmp_path / "detect", {"detectors": []})
+    assert not (tmp_path / "detect").exists()      # nothing half-written
+    r["camera_json"].write_text(json.dumps({"K": [[1, 0], [0, 1]], "width": 320, "height": 240, "cam2world": []}))
+    with pytest.raises(InputError, match="camera.json: 'K' must be a 3x3"):
+        detect.run(r["segment"], r["camera_json"], r["motion_npz"], tmp_path / "detect", {"detectors": []})
+
+
+def test_merge_names_a_region_by_the_overlapping_detection():
+    from types import SimpleNamespace as D
+
+    a = np.zeros((50, 50), bool)
+    a[10:30, 10:30] = True
+    b = np.zeros((50, 50), bool)
+    b[35:45, 35:45] = True
+    inside = np.zeros((50, 50), bool)
+    inside[12:28, 12:26] = True
+    objs = detect.merge([(a, 0.9, False)], [D(label="chair", source="centernet", score=0.6), D(label="box", source="objectron", score=0.3)],
+                        [inside, b])
+    assert [o["label"] for o in objs] == ["chair", "box"]
+    assert objs[0]["sources"] == ["regions", "centernet"] and objs[0]["label_source"] == "centernet"
+    assert objs[1]["sources"] == ["objectron"] and objs[1]["mask"] is b
+
+
+def test_geometric_depth_is_metric(room):
+    out = room["tmp"] / "depth"
+    meta = depth.run(room["tmp"] / "detect", room["camera_json"], room["motion_npz"], out, {},
+                     segment_dir=room["segment"])
+    with np.load(out / "depth.npz") as z:
+        d, src = z["depth"], z["source"]
+        assert json.loads(str(z["meta"]))["frame"] == "camera"
+    truth, label = room["depth"], room["label"]
+    fl = (src == depth.SOURCE_CODES["floor"]) & (label == 0)
+    assert fl.sum() > 0.9 * (label == 0).sum()
+    assert np.allclose(d[fl], truth[fl], rtol=1e-5)
+    for k in range(len(F.BOXES)):
+        m = (src == depth.SOURCE_CODES["object"]) & (label == 2 + k)
+        err = np.abs(d[m] - truth[m]) / truth[m]
+        # the boxes' sides are vertical above their contacts (exact); their tops are not
+        assert m.sum() > 0.8 * (label == 2 + k).sum() and np.median(err) < 0.03 and np.percentile(err, 90) < 0.1
+    assert meta["method"] == "geometric" and len(meta["planes"]) == 2
+    assert cv2.imread(str(out / "depth.png")) is not None
+
+
+def test_onnx_depth_backend_runs_and_is_aligned(room, tmp_path):
+    """A tiny ONNX model (exported here) whose output is an affine function of the true inverse
+    depth: after alignment to the floor, the boxes' depth is the truth's."""
+    torch = pytest.importorskip("torch")
+    truth = room["depth"]
+    inv = np.where(np.isfinite(truth), 1.0 / truth, 0.0).astype(np.float32)
+    S = 32
+    target = cv2.resize(3.0 * inv + 0.2, (S, S), interpolation=cv2.INTER_AREA)
+
+    class Tiny(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.register_buffer("t", torch.from_numpy(target)[None])
+
+        def forward(self, x):   # the image is ignored: a known relative inverse depth
+            return self.t + 0.0 * x.mean()
+
+    path = tmp_path / "tiny_depth.onnx"
+    torch.onnx.export(Tiny(), torch.zeros(1, 3, S, S), str(path), input_names=["image"], output_names=["depth"],
+                      dynamo=False)
+    model = depth.OnnxDepth(path)
+    rel = model(room["image"])
+    assert rel.shape == truth.shape
+    d, info = depth.align_inverse_depth(rel, truth, room["label"] == 0)
+    assert info["scale"] == pytest.approx(1 / 3.0, rel=0.05) and info["median_rel_error"] < 0.03
+    meta = depth.run(room["tmp"] / "detect", room["camera_json"], None, tmp_path / "depth",
+                     {"depth_backend": "onnx", "depth_model": str(path)}, segment_dir=room["segment"])
+    assert meta["method"] == "onnx" and meta["align"]["reference_pixels"] > 1000
+    with pytest.raises(InputError, match="depth model not found"):
+        depth.OnnxDepth(tmp_path / "missing.onnx")
+    (tmp_path / "bad.onnx").write_bytes(b"nonsense")
+    with pytest.raises(InputError, match="bad.onnx: not a loadable ONNX model"):
+        depth.OnnxDepth(tmp_path / "bad.onnx")
+
+
+def test_sdf_of_a_unit_box_is_right():
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    sdf, lo, hi = assemble.sdf_grid([box], step=0.05)
+    from scenemi.core.scene import Scene
+
+    s = Scene.from_sdf_grid(sdf, lo, hi)
+    P = np.array([[0, 0, 0], [0.25, 0, 0], [0.7, 0, 0], [0, 0, -0.8], [0.6, 0.6, 0]])
+    truth = np.array([-0.5, -0.25, 0.2, 0.3, np.hypot(0.1, 0.1)])
+    assert np.allclose(s.sdf(P), truth, atol=0.01)
+    # indexed [x, y, z]: the grid's first axis is x
+    assert sdf.shape[0] == round((hi[0] - lo[0]) / 0.05) + 1
+
+
+def _objects_dir(tmp, boxes):
+    """An objects/ folder in the objects stage's format with one box mesh per box."""
+    d = tmp / "objects"
+    d.mkdir()
+    objs = []
+    for k, (x, y, sx, sy, sz, _) in enumerate(boxes):
+        m = trimesh.creation.box(extents=(sx, sy, sz))
+        m.apply_translation([0, 0, sz / 2])
+        m.export(d / f"obj{k:02d}.ply")
+        pose = np.eye(4)
+        pose[:3, 3] = [x, y, 0]
+        objs.append({"id": f"obj{k:02d}", "label": "box", "source": "extruded", "pose": pose.tolist(),
+                     "size": [sx, sy, sz], "centre": [x, y, sz / 2], "mesh": f"obj{k:02d}.ply"})
+    (d / "objects.json").write_text(json.dumps({"frame": "world", "objects": objs}))
+    return d
+
+
+def test_assemble_writes_the_scene(room, tmp_path):
+    objects = _objects_dir(tmp_path, F.BOXES)
+    rec = assemble.run(objects, room["camera_json"], room["motion_npz"], tmp_path / "scene", {"scene_sdf_step": 0.1},
+                       background=room["segment"] / "background.jpg")
+    out = tmp_path / "scene"
+    g = trimesh.load(out / "scene.glb")
+    assert set(g.graph.nodes_geometry) == {"obj00", "obj01", "floor"}
+    from scenemi.core.scene import load_scene
+
+    s = load_scene(out / "sdf.npz")
+    x, y, sx, sy, sz, _ = F.BOXES[0]
+    assert s.sdf([[x, y, sz / 2]])[0] < -0.15          # inside the first box
+    assert s.sdf([[0.0, 2.3, 1.0]])[0] > 0.3           # where the person stands: free
+    assert s.sdf([[0.0, 2.3, -0.1]])[0] < 0            # under the floor
+    assert rec["raw_motion"]["inside_frame_ratio"] == 0.0 and rec["n_objects"] == 2
+    assert rec["sdf"]["floor_included"] and rec["objects"][0]["world_bounds"][0][2] == pytest.approx(0.0, abs=1e-9)
+    prev = cv2.imread(str(out / "preview.png"))
+    assert prev.shape[0] == F.HEIGHT and prev.shape[1] > F.WIDTH
+    # a person standing inside an object is counted
+    r2 = F.room(tmp_path / "inside", motion_at=(x, y))
+    rec2 = assemble.run(objects, r2["camera_json"], r2["motion_npz"], tmp_path / "scene2", {"scene_sdf_step": 0.1})
+    assert rec2["raw_motion"]["inside_frame_ratio"] == 1.0
+
+
+def test_assemble_bad_mesh_names_the_object(room, tmp_path):
+    objects = _objects_dir(tmp_path, F.BOXES[:1])
+    (objects / "obj00.ply").write_text("garbage")
+    with pytest.raises(InputError, match="obj00.ply: .*obj00"):
+        assemble.run(objects, room["camera_json"], None, tmp_path / "scene")
+    assert not (tmp_path / "scene").exists()
