@@ -107,6 +107,14 @@ class Config:
     objects_external_command: str | None = None
     """A command template that turns one object's crop into a mesh (``{crop}``, ``{mask}``,
     ``{mesh}`` replaced by paths). None: catalogue retrieval and extrusion only."""
+    objects_backend: str = "catalogue"
+    """How each object's mesh is made: ``catalogue`` (retrieval and alignment of CC0 furniture by
+    silhouette; other labels extruded), ``extrude`` (every object) or ``external``
+    (``objects_external_command``)."""
+    objects_external_timeout_s: float = 600
+    """Seconds one run of ``objects_external_command`` may take before it counts as failed."""
+    objects_support: bool = True
+    """Add a support where the raw motion sits or lies with nothing under it."""
     scene_sdf_step: float = 0.05
     """Spacing (metres) of the assembled scene's signed-distance grid (``scene/sdf.npz``)."""
 

@@ -17,7 +17,8 @@ def test_defaults_applied():
                    "pose_model_complexity": 1, "min_pose_confidence": 0.5, "mask_threshold": 0.5,
                    "subject_height_m": None, "detectors": ["centernet", "objectron"], "detector_thresholds": {},
                    "depth_backend": "geometric", "depth_model": None, "depth_person_probe": True,
-                   "furniture": None, "objects_external_command": None, "scene_sdf_step": 0.05}
+                   "furniture": None, "objects_external_command": None, "objects_backend": "catalogue",
+                   "objects_external_timeout_s": 600, "objects_support": True, "scene_sdf_step": 0.05}
     assert "videos" not in default_config()
 
 

@@ -58,3 +58,17 @@ def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
     assert abs(np.median(J[:, [7, 8, 10, 11], 2].min(-1))) < 0.05
     lm = np.load(lay.landmarks(v))
     assert np.nanmedian(lm["reproj_err_px"]) < 15
+    # the scene stages ran after it: the sample's checkerboard room holds no furniture, so the
+    # scene is the floor alone, and the log says so
+    det = json.loads(lay.detect_json(v).read_text())
+    assert det["n_objects"] == 0 and det["floor"]["fraction"] > 0.2
+    assert "floor only" in lay.log("detect", v).read_text()
+    scene = json.loads(lay.scene_json(v).read_text())
+    assert scene["n_objects"] == 0 and scene["raw_motion"]["inside_frame_ratio"] == 0.0
+    from scenemi.core.scene import load_scene
+
+    s = load_scene(lay.scene_sdf(v))
+    assert s.sdf([[0.0, 2.0, 1.0]])[0] > 0.5 and s.sdf([[0.0, 2.0, -0.1]])[0] < 0
+    for name in ("depth_png", "scene_glb", "scene_preview"):
+        assert getattr(lay, name)(v).is_file(), name
+    assert not lay.detect_json("empty_room").exists()   # no person, no floor seeds: stopped at hmr

@@ -35,10 +35,13 @@ import numpy as np
 
 WORK_SIDE = 640            # longer side of the working copy (pixels)
 MAX_FLOOR_M = 20.0         # floor farther than this along the ray counts as horizon
+FLOOR_REACH_FACTOR = 1.5   # ... and floor farther (horizontally) than this times the farthest foot
+FLOOR_REACH_MARGIN_M = 1.0  # contact from the camera, plus this, too
 SEED_RADIUS_FRAC = 0.012   # seed disc radius, fraction of the working image's longer side
-FOOT_CONTACT_Z_M = 0.12    # a foot joint this low ...
+FOOT_CONTACT_Z_M = 0.08    # a foot joint this close to its lowest ...
 FOOT_CONTACT_SPEED = 0.35  # ... and this slow (m/s) stands on the floor
 SUPERPIXEL_FRAC = 0.015   # superpixel size, fraction of the working image's longer side
+SEED_COLOUR_DELTA = 6.0    # ... or its colour within this of a seed superpixel's (patterned floors)
 SEED_HUE_DELTA = 7.0       # a floor superpixel's (a, b) is within this of some seed superpixel's
 GROW_DELTA = (6.0, 12.0)
 SPLIT_DELTA = 25.0         # Lab distance across which a candidate region is cut in two   # Lab distance (L halved) between touching floor superpixels: tight, loose pass
@@ -60,14 +63,16 @@ class Region:
 def floor_depth(K: np.ndarray, cam2world: np.ndarray, width: int, height: int,
                 max_floor_m: float = MAX_FLOOR_M) -> np.ndarray:
     """(H, W) camera-z depth (m) of the floor z = 0 at every pixel; NaN where the ray misses it
-    (at or above the horizon, or farther than ``max_floor_m``)."""
+    (at or above the horizon, or farther than ``max_floor_m`` horizontally from the camera)."""
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T     # camera z = 1
     R, C = cam2world[:3, :3], cam2world[:3, 3]
     dz = rays @ R[2]                                                       # world z per unit camera z
     with np.errstate(divide="ignore", invalid="ignore"):
         t = -C[2] / dz
-    ok = (dz < -1e-9) & (t > 0) & (t * np.linalg.norm(rays, axis=-1) < max_floor_m)
+    with np.errstate(invalid="ignore"):
+        reach = t * np.linalg.norm((rays @ R.T)[..., :2], axis=-1)
+    ok = (dz < -1e-9) & (t > 0) & (reach < max_floor_m)
     return np.where(ok, t, np.nan).astype(np.float32)
 
 
@@ -82,18 +87,26 @@ def project(points_world: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> t
 
 
 def foot_contacts(joints: np.ndarray, fps: float, valid: np.ndarray | None = None) -> np.ndarray:
-    """(M, 3) floor points (z = 0) under the feet where they stand: ankle and toe joints low and
-    slow. ``joints`` (T, 22, 3), world frame."""
+    """(M, 3) floor points (z = 0) under the feet where they stand: ankle and toe joints low (within
+    ``FOOT_CONTACT_Z_M`` of that joint's own lowest tenth, since a raw motion's soles need not sit
+    exactly on z = 0) and slow (speed of the 5-frame average, since raw per-frame jitter alone can
+    pass the threshold). ``joints`` (T, 22, 3), world frame."""
+    from scipy.ndimage import uniform_filter1d
+
     from scenemi.core.skeleton import JOINT_INDEX
 
     idx = [JOINT_INDEX[n] for n in ("l_ankle", "r_ankle", "l_foot", "r_foot")]
     F = np.asarray(joints, dtype=np.float64)[:, idx]                      # (T, 4, 3)
     ok = np.ones(len(F), bool) if valid is None else np.asarray(valid, bool)
+    if ok.sum() < 1:
+        return np.zeros((0, 3))
+    Fs = uniform_filter1d(F, size=min(5, len(F)), axis=0, mode="nearest")
     speed = np.zeros(F.shape[:2])
     if len(F) > 1:
-        d = np.linalg.norm(np.diff(F[..., :2], axis=0), axis=-1) * fps
+        d = np.linalg.norm(np.diff(Fs[..., :2], axis=0), axis=-1) * fps
         speed[1:], speed[0] = d, d[0]
-    low = (F[..., 2] < FOOT_CONTACT_Z_M) & (speed < FOOT_CONTACT_SPEED) & ok[:, None]
+    low_ref = np.percentile(F[ok][..., 2], 10, axis=0)                    # (4,)
+    low = (F[..., 2] < low_ref + FOOT_CONTACT_Z_M) & (speed < FOOT_CONTACT_SPEED) & ok[:, None]
     P = F[low].copy()
     P[:, 2] = 0.0
     return P
@@ -129,9 +142,10 @@ def _lab_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _grow_floor(image_rgb: np.ndarray, allowed: np.ndarray, seed: np.ndarray, local_delta: float) -> np.ndarray:
     """Region growing over superpixels from the seeds: a neighbour joins when its mean colour is
-    within ``local_delta`` of the floor superpixel it touches. Lighting that changes gradually
-    over the floor passes from neighbour to neighbour; the sudden change at an object's outline
-    stops it."""
+    within ``local_delta`` of the floor superpixel it touches, or within ``SEED_COLOUR_DELTA`` of
+    a seed superpixel's. Lighting that changes gradually over the floor passes from neighbour to
+    neighbour, a tiled floor's other colour passes because the feet stood on it too; the sudden
+    change at an object's outline stops it."""
     H, W = allowed.shape
     labels, mean, pairs = superpixels(image_rgb, max(6, round(SUPERPIXEL_FRAC * max(H, W))))
     n = len(mean)
@@ -145,14 +159,23 @@ def _grow_floor(image_rgb: np.ndarray, allowed: np.ndarray, seed: np.ndarray, lo
     # otherwise lead from dark wood into a black speaker step by small step
     hue_d = np.linalg.norm(mean[:, None, 1:] - mean[None, seeds_sp, 1:], axis=-1).min(1)
     ok &= hue_d < SEED_HUE_DELTA
+    # a superpixel whose colour is one the seeds have joins any floor neighbour too: a
+    # patterned floor (tiles, a checkerboard) changes colour abruptly between its own parts
+    like_seed = _lab_distance(mean[:, None], mean[None, seeds_sp]).min(1) < SEED_COLOUR_DELTA
+    pairs = pairs[ok[pairs[:, 0]] & ok[pairs[:, 1]]]
     d = _lab_distance(mean[pairs[:, 0]], mean[pairs[:, 1]])
-    pairs = pairs[(d < local_delta) & ok[pairs[:, 0]] & ok[pairs[:, 1]]]
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    g = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, comp = connected_components(g, directed=False)
-    floor_sp = np.isin(comp, comp[seeds_sp]) & ok
+    a, b, near = pairs[:, 0], pairs[:, 1], d < local_delta
+    floor_sp = np.zeros(n, bool)
+    floor_sp[seeds_sp] = True
+    for _ in range(n):   # breadth-first over the superpixel graph, one ring per pass
+        grow = np.zeros(n, bool)
+        e1 = floor_sp[a] & ~floor_sp[b] & (near | like_seed[b])
+        e2 = floor_sp[b] & ~floor_sp[a] & (near | like_seed[a])
+        grow[b[e1]] = True
+        grow[a[e2]] = True
+        if not grow.any():
+            break
+        floor_sp |= grow
     return floor_sp[labels] & allowed
 
 

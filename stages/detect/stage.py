@@ -167,10 +167,17 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
     work = R.to_work(img, s)
     Ks = R.scaled_K(cam["K_array"], s)
     h, w = work.shape[:2]
-    fdepth = R.floor_depth(Ks, M, w, h)
     contacts = _load_motion_contacts(motion_npz)
+    # the room's floor reaches so far beyond where the person stood (a wall's base beyond it
+    # would otherwise be floor wherever it has the floor's colour)
+    reach = R.MAX_FLOOR_M
+    if len(contacts):
+        far = float(np.linalg.norm(contacts[:, :2] - M[:2, 3], axis=1).max())
+        reach = min(R.MAX_FLOOR_M, R.FLOOR_REACH_FACTOR * far + R.FLOOR_REACH_MARGIN_M)
+    fdepth = R.floor_depth(Ks, M, w, h, max_floor_m=reach)
     uv, z = R.project(contacts, Ks, M) if len(contacts) else (np.zeros((0, 2)), np.zeros(0))
     floor, finfo = R.floor_mask(work, fdepth, uv[z > 0])
+    finfo["reach_m"] = round(reach, 2)
     log.info("floor: %.0f%% of the picture, grown from %d foot contacts (%s)", 100 * finfo.get("fraction", 0.0),
              finfo["seeds"], finfo["seed_source"])
     edge, einfo = R.far_edge(floor)
@@ -213,7 +220,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
                     [cv2.IMWRITE_JPEG_QUALITY, 88])
         rec = {"image": what, "width": W, "height": H, "objects": records, "n_objects": len(records),
                "floor_mask": "floor.png",
-               "floor": {"fraction": finfo.get("fraction", 0.0), "seeds": finfo["seeds"],
+               "floor": {"fraction": finfo.get("fraction", 0.0), "seeds": finfo["seeds"], "reach_m": finfo["reach_m"],
                          "seed_source": finfo["seed_source"], "far_edge": einfo},
                "detectors": list(names), "detector_thresholds": {k: thresholds[k] for k in names if k in thresholds},
                "seconds": round(time.perf_counter() - t0, 2),

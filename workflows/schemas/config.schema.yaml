@@ -169,3 +169,19 @@ properties:
     maximum: 0.5
     default: 0.05
     description: Spacing (metres) of the assembled scene's signed-distance grid (scene/sdf.npz).
+  objects_backend:
+    enum: [catalogue, extrude, external]
+    default: catalogue
+    description: >-
+      How the objects stage makes each object's mesh: catalogue (retrieve and align CC0 furniture
+      by silhouette; other labels extruded from their mask and depth), extrude (every object), or
+      external (objects_external_command, e.g. an image-to-3D model on a GPU node).
+  objects_external_timeout_s:
+    type: number
+    exclusiveMinimum: 0
+    default: 600
+    description: Seconds one run of objects_external_command may take before it counts as failed.
+  objects_support:
+    type: boolean
+    default: true
+    description: Add a support (a box of the right height) where the raw motion sits or lies with nothing under it.
