@@ -147,8 +147,10 @@ def preview(path: Path, background: np.ndarray | None, K: np.ndarray, cam2world:
         c = tuple(int(x) for x in _colour(k)[:3])
         if name == "floor":
             continue
-        cv2.fillPoly(over, list(tri), c[::-1])
+        for t in tri:   # one by one: a single fillPoly of many triangles fills by parity
+            cv2.fillConvexPoly(over, t, c[::-1])
     img = cv2.addWeighted(over, 0.45, img, 0.55, 0)
+    fs = 0.55 * max(1.0, width / 640)
     for _, k, name, m in sorted(order, reverse=True):
         if name == "floor":
             continue
@@ -156,14 +158,15 @@ def preview(path: Path, background: np.ndarray | None, K: np.ndarray, cam2world:
         F = np.asarray(m.faces)
         ok = (z[F] > 0.05).all(1)
         mask = np.zeros((height, width), np.uint8)
-        cv2.fillPoly(mask, list(np.round(uv[F[ok]]).astype(np.int32)), 1)
+        for t in np.round(uv[F[ok]]).astype(np.int32):
+            cv2.fillConvexPoly(mask, t, 1)
         cnt, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         c = tuple(int(x) for x in _colour(k)[:3])
         cv2.drawContours(img, cnt, -1, c[::-1], 2)
         if cnt:
             x, y, _, _ = cv2.boundingRect(max(cnt, key=cv2.contourArea))
-            cv2.putText(img, name, (x + 3, y + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
-            cv2.putText(img, name, (x + 3, y + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+            cv2.putText(img, name, (x + 3, y + 16), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(img, name, (x + 3, y + 16), cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
     # top view
     import matplotlib
 

@@ -35,8 +35,8 @@ import numpy as np
 
 WORK_SIDE = 640            # longer side of the working copy (pixels)
 MAX_FLOOR_M = 20.0         # floor farther than this along the ray counts as horizon
-FLOOR_REACH_FACTOR = 1.5   # ... and floor farther (horizontally) than this times the farthest foot
-FLOOR_REACH_MARGIN_M = 1.0  # contact from the camera, plus this, too
+FLOOR_REACH_FACTOR = 2.0   # the floor mask stops this many times the farthest foot contact's
+FLOOR_REACH_MARGIN_M = 1.0  # distance from the camera, plus this (horizontally)
 SEED_RADIUS_FRAC = 0.012   # seed disc radius, fraction of the working image's longer side
 FOOT_CONTACT_Z_M = 0.08    # a foot joint this close to its lowest ...
 FOOT_CONTACT_SPEED = 0.35  # ... and this slow (m/s) stands on the floor

@@ -15,7 +15,8 @@ one, frame 0 with its person mask left out (the plate of a moving camera mixes v
 Sources (:mod:`stages.detect.regions` for the first):
 
 1. **Regions** (class-agnostic, the default's backbone): the floor grown from the raw motion's
-   foot contacts, and the non-floor regions whose lower edge meets it. Label ``unknown`` unless a
+   foot contacts, and the non-floor regions whose lower edge meets it; a region standing taller
+   than ``WALL_HEIGHT_M`` is a wall and left out. Label ``unknown`` unless a
    detector names it; score: the fraction of its lower edge that meets the floor (or the frame).
 2. **Learned detectors** (:mod:`stages.detect.learned`: CenterNet COCO-80 and MediaPipe's
    Objectron SSD, ONNX, config ``detectors``). Each detection's box becomes a mask by GrabCut;
@@ -48,6 +49,8 @@ MERGE_INSIDE = 0.6       # ... or with this much of the detection's mask inside 
 DEFAULT_DETECTORS = ("centernet", "objectron")
 DEFAULT_THRESHOLDS = {"centernet": 0.3, "objectron": 0.15}
 DROP_LABELS = ("person",)
+WALL_HEIGHT_M = 2.4      # a region standing taller than this is a wall, not furniture
+WALL_CUT_HEIGHT_M = 1.8  # ... or this tall where the picture's top edge cuts it
 
 
 def _read_image(path: Path) -> np.ndarray:
@@ -91,6 +94,34 @@ def _learned(img_full: np.ndarray, names, thresholds, log) -> list:
     # a detection whose class is none of ours ("Footwear", "Vehicle") can neither name a region
     # nor stand for furniture of its own
     return [d for d in dets if d.label not in DROP_LABELS and d.label != "unknown"]
+
+
+def region_top_height(mask: np.ndarray, fdepth: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> float:
+    """Height above the floor (m) of a region's top, with every column standing on its own floor
+    contact (:func:`stages.depth.column_depth`); NaN when no column reaches the floor."""
+    from stages.depth import column_depth, pixel_rays
+
+    H, W = mask.shape
+    rays = pixel_rays(K, W, H)
+    d = column_depth(mask, fdepth, rays, cam2world)
+    ok = np.isfinite(d)
+    if not ok.any():
+        return float("nan")
+    z = (rays[ok] * d[ok, None]) @ cam2world[2, :3] + cam2world[2, 3]
+    return float(np.percentile(z, 98))
+
+
+def split_walls(regions: list, fdepth: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> tuple[list, list]:
+    """(furniture, walls): a region whose top stands higher than ``WALL_HEIGHT_M`` above its floor
+    contact, or that the picture's top edge cuts already above ``WALL_CUT_HEIGHT_M``, is a wall
+    (or the room's edge), not something a person sits on or walks round."""
+    keep, walls = [], []
+    for r in regions:
+        h = region_top_height(r[0], fdepth, K, cam2world)
+        cut = bool(r[0][0].any())
+        wall = np.isfinite(h) and (h > WALL_HEIGHT_M or (cut and h > WALL_CUT_HEIGHT_M))
+        (walls if wall else keep).append(r)
+    return keep, walls
 
 
 def merge(regions: list[tuple[np.ndarray, float, bool]], dets: list, det_masks: list[np.ndarray]) -> list[dict]:
@@ -168,15 +199,15 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
     Ks = R.scaled_K(cam["K_array"], s)
     h, w = work.shape[:2]
     contacts = _load_motion_contacts(motion_npz)
-    # the room's floor reaches so far beyond where the person stood (a wall's base beyond it
-    # would otherwise be floor wherever it has the floor's colour)
+    # the floor is grown only so far beyond where the person stood (a wall's base beyond it
+    # would otherwise be floor wherever it has the floor's colour); objects may stand farther
     reach = R.MAX_FLOOR_M
     if len(contacts):
         far = float(np.linalg.norm(contacts[:, :2] - M[:2, 3], axis=1).max())
         reach = min(R.MAX_FLOOR_M, R.FLOOR_REACH_FACTOR * far + R.FLOOR_REACH_MARGIN_M)
-    fdepth = R.floor_depth(Ks, M, w, h, max_floor_m=reach)
+    fdepth = R.floor_depth(Ks, M, w, h)
     uv, z = R.project(contacts, Ks, M) if len(contacts) else (np.zeros((0, 2)), np.zeros(0))
-    floor, finfo = R.floor_mask(work, fdepth, uv[z > 0])
+    floor, finfo = R.floor_mask(work, R.floor_depth(Ks, M, w, h, max_floor_m=reach), uv[z > 0])
     finfo["reach_m"] = round(reach, 2)
     log.info("floor: %.0f%% of the picture, grown from %d foot contacts (%s)", 100 * finfo.get("fraction", 0.0),
              finfo["seeds"], finfo["seed_source"])
@@ -186,7 +217,9 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         pw = R.to_work(person.astype(np.uint8), s, nearest=True).astype(bool)
         regions = [(m & ~pw, sc, t) for m, sc, t in regions if (m & ~pw).sum() > 0.5 * m.sum()]
     grown = [(R.grow_region(work, m, floor), sc, t) for m, sc, t in regions]
-    log.info("regions: %d standing on the floor", len(grown))
+    grown, walls = split_walls(grown, fdepth, Ks, M)
+    log.info("regions: %d standing on the floor%s", len(grown),
+             f" ({len(walls)} taller than {WALL_HEIGHT_M} m left out as walls)" if walls else "")
 
     names = cfg.get("detectors", list(DEFAULT_DETECTORS))
     thresholds = {**DEFAULT_THRESHOLDS, **(cfg.get("detector_thresholds") or {})}
