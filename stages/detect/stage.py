@@ -16,7 +16,8 @@ Sources (:mod:`stages.detect.regions` for the first):
 
 1. **Regions** (class-agnostic, the default's backbone): the floor grown from the raw motion's
    foot contacts, and the non-floor regions whose lower edge meets it; a region standing taller
-   than ``WALL_HEIGHT_M`` is a wall and left out. Label ``unknown`` unless a
+   than ``WALL_HEIGHT_M`` is a wall, one lower than ``FLAT_HEIGHT_M`` a patch of floor: both are
+   left out. Label ``unknown`` unless a
    detector names it; score: the fraction of its lower edge that meets the floor (or the frame).
 2. **Learned detectors** (:mod:`stages.detect.learned`: CenterNet COCO-80 and MediaPipe's
    Objectron SSD, ONNX, config ``detectors``). Each detection's box becomes a mask by GrabCut;
@@ -51,6 +52,7 @@ DEFAULT_THRESHOLDS = {"centernet": 0.3, "objectron": 0.15}
 DROP_LABELS = ("person",)
 WALL_HEIGHT_M = 2.4      # a region standing taller than this is a wall, not furniture
 WALL_CUT_HEIGHT_M = 1.8  # ... or this tall where the picture's top edge cuts it
+FLAT_HEIGHT_M = 0.1      # a region lower than this is floor to a walking body (a rug, a shadow)
 
 
 def _read_image(path: Path) -> np.ndarray:
@@ -112,16 +114,18 @@ def region_top_height(mask: np.ndarray, fdepth: np.ndarray, K: np.ndarray, cam2w
 
 
 def split_walls(regions: list, fdepth: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> tuple[list, list]:
-    """(furniture, walls): a region whose top stands higher than ``WALL_HEIGHT_M`` above its floor
-    contact, or that the picture's top edge cuts already above ``WALL_CUT_HEIGHT_M``, is a wall
-    (or the room's edge), not something a person sits on or walks round."""
-    keep, walls = [], []
+    """(furniture, left out): a region whose top stands higher than ``WALL_HEIGHT_M`` above its
+    floor contact, or that the picture's top edge cuts already above ``WALL_CUT_HEIGHT_M``, is a
+    wall (or the room's edge), not something a person sits on or walks round; one lower than
+    ``FLAT_HEIGHT_M`` is a patch of floor (a rug, a shadow) to a walking body."""
+    keep, out = [], []
     for r in regions:
         h = region_top_height(r[0], fdepth, K, cam2world)
         cut = bool(r[0][0].any())
         wall = np.isfinite(h) and (h > WALL_HEIGHT_M or (cut and h > WALL_CUT_HEIGHT_M))
-        (walls if wall else keep).append(r)
-    return keep, walls
+        flat = np.isfinite(h) and h < FLAT_HEIGHT_M
+        (out if wall or flat else keep).append(r)
+    return keep, out
 
 
 def merge(regions: list[tuple[np.ndarray, float, bool]], dets: list, det_masks: list[np.ndarray]) -> list[dict]:
@@ -217,9 +221,10 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         pw = R.to_work(person.astype(np.uint8), s, nearest=True).astype(bool)
         regions = [(m & ~pw, sc, t) for m, sc, t in regions if (m & ~pw).sum() > 0.5 * m.sum()]
     grown = [(R.grow_region(work, m, floor), sc, t) for m, sc, t in regions]
-    grown, walls = split_walls(grown, fdepth, Ks, M)
+    grown, left_out = split_walls(grown, fdepth, Ks, M)
     log.info("regions: %d standing on the floor%s", len(grown),
-             f" ({len(walls)} taller than {WALL_HEIGHT_M} m left out as walls)" if walls else "")
+             f" ({len(left_out)} left out: walls taller than {WALL_HEIGHT_M} m or floor patches lower than "
+             f"{FLAT_HEIGHT_M} m)" if left_out else "")
 
     names = cfg.get("detectors", list(DEFAULT_DETECTORS))
     thresholds = {**DEFAULT_THRESHOLDS, **(cfg.get("detector_thresholds") or {})}
