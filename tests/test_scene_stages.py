@@ -203,3 +203,27 @@ def test_assemble_bad_mesh_names_the_object(room, tmp_path):
     with pytest.raises(InputError, match="obj00.ply: .*obj00"):
         assemble.run(objects, room["camera_json"], None, tmp_path / "scene")
     assert not (tmp_path / "scene").exists()
+
+
+def test_merge_shares_a_region_among_the_objects_detected_in_it():
+    """A chair in front of a table is one region; two detections apart split it, each pixel to
+    the nearer detection, and two detectors' boxes on one object stay one object."""
+    from types import SimpleNamespace as D
+
+    region = np.zeros((60, 100), bool)
+    region[10:50, 10:90] = True
+    table = np.zeros_like(region)
+    table[12:40, 12:50] = True
+    chair = np.zeros_like(region)
+    chair[20:48, 60:88] = True
+    chair2 = np.zeros_like(region)
+    chair2[22:48, 62:86] = True     # the other detector's box on the same chair
+    dets = [D(label="table", source="objectron", score=0.65), D(label="chair", source="centernet", score=0.42),
+            D(label="chair", source="objectron", score=0.3)]
+    objs = detect.merge([(region, 0.9, False)], dets, [table, chair, chair2])
+    assert sorted(o["label"] for o in objs) == ["chair", "table"]
+    by = {o["label"]: o for o in objs}
+    assert not (by["chair"]["mask"] & by["table"]["mask"]).any()
+    assert (by["chair"]["mask"] | by["table"]["mask"]).sum() == region.sum()   # the outline is kept
+    assert by["chair"]["mask"][30, 80] and by["table"]["mask"][30, 20]
+    assert by["chair"]["sources"] == ["regions", "centernet", "objectron"]

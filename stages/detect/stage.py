@@ -128,35 +128,72 @@ def split_walls(regions: list, fdepth: np.ndarray, K: np.ndarray, cam2world: np.
     return keep, out
 
 
+def _clusters(members: list[tuple], iou: float = MERGE_IOU) -> list[list[tuple]]:
+    """Detections (d, mask) grouped by mask overlap: two detectors' boxes on one object are one."""
+    groups: list[list[tuple]] = []
+    for d, dm in sorted(members, key=lambda m: -m[0].score):
+        for g in groups:
+            rep = g[0][1]
+            if (rep & dm).sum() / max((rep | dm).sum(), 1) >= iou:
+                g.append((d, dm))
+                break
+        else:
+            groups.append([(d, dm)])
+    return groups
+
+
+def _split(region: np.ndarray, groups: list[list[tuple]]) -> list[np.ndarray]:
+    """A region's pixels shared out among the objects detected in it: each pixel to the nearest
+    object's detection mask (distance transform), so the region's outline is kept."""
+    dist = []
+    for g in groups:
+        m = np.logical_or.reduce([dm for _, dm in g]) & region
+        dist.append(cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3) if m.any()
+                    else np.full(region.shape, np.inf, np.float32))
+    owner = np.argmin(np.stack(dist), 0)
+    return [region & (owner == k) for k in range(len(groups))]
+
+
 def merge(regions: list[tuple[np.ndarray, float, bool]], dets: list, det_masks: list[np.ndarray]) -> list[dict]:
     """Objects from regions and detections (working-size masks): a detection that overlaps a
-    region names it (the best-scoring detection wins the label); the rest are objects of their
-    own. Returns dicts with 'mask', 'label', 'label_source', 'score', 'sources', 'touches_frame'."""
-    objs = [{"mask": m, "label": "unknown", "label_source": "regions", "score": float(sc), "sources": ["regions"],
-             "touches_frame": bool(t), "_det_score": -1.0} for m, sc, t in regions]
+    region (mask IoU >= ``MERGE_IOU``, or ``MERGE_INSIDE`` of it inside) names it, the
+    best-scoring one winning the label; a region that holds two or more detected objects (their
+    masks apart) is shared out among them (a chair in front of a table is one region); the other
+    detections are objects of their own. Returns dicts with 'mask', 'label', 'label_source',
+    'score', 'sources', 'touches_frame'."""
+    assigned: list[list[tuple]] = [[] for _ in regions]
+    alone = []
     for d, dm in zip(dets, det_masks):
         if not dm.any():
             continue
         best, best_key = None, (0.0, 0.0)
-        for o in objs:
-            inter = float((o["mask"] & dm).sum())
+        for k, (m, _, _) in enumerate(regions):
+            inter = float((m & dm).sum())
             if not inter:
                 continue
-            iou = inter / float((o["mask"] | dm).sum())
+            iou = inter / float((m | dm).sum())
             inside = inter / float(dm.sum())
             if (iou >= MERGE_IOU or inside >= MERGE_INSIDE) and (iou, inside) > best_key:
-                best, best_key = o, (iou, inside)
-        if best is None:
-            objs.append({"mask": dm, "label": d.label, "label_source": d.source, "score": float(d.score),
-                         "sources": [d.source], "touches_frame": False, "_det_score": float(d.score)})
-            continue
-        if d.source not in best["sources"]:
-            best["sources"].append(d.source)
-        if d.label != "unknown" and d.score > best["_det_score"]:
-            best.update(label=d.label, label_source=d.source, _det_score=float(d.score),
-                        score=max(best["score"], float(d.score)))
-    for o in objs:
-        o.pop("_det_score")
+                best, best_key = k, (iou, inside)
+        (alone if best is None else assigned[best]).append((d, dm))
+    objs = []
+    for (m, sc, t), members in zip(regions, assigned):
+        groups = _clusters(members)
+        parts = _split(m, groups) if len(groups) >= 2 else [m]
+        for k, part in enumerate(parts):
+            o = {"mask": part, "label": "unknown", "label_source": "regions", "score": float(sc),
+                 "sources": ["regions"], "touches_frame": bool(t)}
+            for d, _ in (groups[k] if len(groups) >= 2 else members):
+                if d.source not in o["sources"]:
+                    o["sources"].append(d.source)
+            named = groups[k] if len(groups) >= 2 else members
+            if named:
+                d = max((d for d, _ in named), key=lambda d: d.score)
+                o.update(label=d.label, label_source=d.source, score=max(o["score"], float(d.score)))
+            objs.append(o)
+    for d, dm in alone:
+        objs.append({"mask": dm, "label": d.label, "label_source": d.source, "score": float(d.score),
+                     "sources": [d.source], "touches_frame": False})
     return objs
 
 

@@ -54,10 +54,12 @@ LABEL_TO_KIND = {
 }
 #: Kinds searched for each kind (the first is the detector's; the others are near enough that a
 #: detector confuses them).
+# every seat is near every other: the detectors cannot tell them apart (Objectron's OpenImages
+# classes have no sofa, and it calls a sofa "Chair"), the silhouette can
+_SEATS = ("chair", "armchair", "sofa", "stool", "bench")
 NEAR_KINDS = {
-    "chair": ("chair", "armchair", "stool"), "armchair": ("armchair", "chair", "sofa"),
-    "sofa": ("sofa", "armchair", "bench"), "stool": ("stool", "chair", "bench"),
-    "bench": ("bench", "sofa", "stool"), "table": ("table", "desk"), "desk": ("desk", "table"),
+    **{k: (k,) + tuple(x for x in _SEATS if x != k) for k in _SEATS},
+    "table": ("table", "desk"), "desk": ("desk", "table"),
     "bed": ("bed",), "storage": ("storage",), "toilet": ("toilet",),
 }
 
