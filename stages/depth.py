@@ -15,7 +15,9 @@ geometry gives it (single-view metrology):
    (the floor under the column's lowest mask pixel), so a box's front and side faces both keep
    their depth; the contacts' line on the floor (a vertical plane) is recorded, for the probe. An object cut by the bottom of the picture has no
    visible contact: its lowest visible pixels are used, and ``contact_visible`` says so.
-3. The person as a depth probe (static camera): over the frames, where the raw motion's body
+3. A moving camera's SfM cloud (``camera/sfm_points.npz``): the points inside an object's mask
+   scale its depth along the rays (:func:`sfm_correction`).
+4. The person as a depth probe (static camera): over the frames, where the raw motion's body
    projects into an object's mask, it is either seen (the person mask covers it: the body is in
    front, the object farther) or hidden (the object is in front, nearer). The plane is moved
    along its normal to agree with most of those frames; ``person_probe`` records the votes.
@@ -194,6 +196,39 @@ def person_probe(mask: np.ndarray, plane: dict, K: np.ndarray, cam2world: np.nda
 
 
 # ------------------------------------------------------------------------------------ backends
+SFM_MIN_POINTS = 8          # SfM points an object needs inside its mask before they move it
+SFM_RATIO_RANGE = (0.5, 2.0)
+
+
+def sfm_correction(objects: list[dict], depth: np.ndarray, source: np.ndarray, points_world: np.ndarray,
+                   K: np.ndarray, cam2world: np.ndarray) -> list[dict]:
+    """Moving cameras: the SfM cloud's points that fall inside an object's mask (and in front of
+    the camera) measure its depth; the object's depth is scaled along the rays by the median
+    ratio of theirs to its own (in ``SFM_RATIO_RANGE``; objects with fewer than
+    ``SFM_MIN_POINTS`` are left as they are). Changes ``depth`` in place; returns one record per
+    object."""
+    H, W = depth.shape
+    w2c = np.linalg.inv(cam2world)
+    Pc = points_world @ w2c[:3, :3].T + w2c[:3, 3]
+    z = Pc[:, 2]
+    ok = z > 0.1
+    uv = (Pc[ok] @ K.T)[:, :2] / z[ok, None]
+    ui, vi, zi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int), z[ok]
+    inside = (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
+    ui, vi, zi = ui[inside], vi[inside], zi[inside]
+    out = []
+    for o in objects:
+        m = o["mask"] & (source == SOURCE_CODES["object"])
+        hit = m[vi, ui] & np.isfinite(depth[vi, ui])
+        rec = {"id": o["id"], "points": int(hit.sum()), "ratio": None}
+        if hit.sum() >= SFM_MIN_POINTS:
+            ratio = float(np.clip(np.median(zi[hit] / depth[vi[hit], ui[hit]]), *SFM_RATIO_RANGE))
+            depth[m] *= ratio
+            rec["ratio"] = ratio
+        out.append(rec)
+    return out
+
+
 def geometric_depth(objects: list[dict], floor: np.ndarray, K: np.ndarray, cam2world: np.ndarray, width: int,
                     height: int, probe=None, log=None) -> tuple[np.ndarray, np.ndarray, list[dict]]:
     """Depth and source maps from the floor and the objects' contact planes (see the module
@@ -363,6 +398,18 @@ def run(detect_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_np
             return person_probe(mask, plane, K, M, motion, person_mask, body, frames)
 
     depth, source, planes = geometric_depth(objects, floor, K, M, W, H, probe=probe, log=log)
+    sfm = None
+    if cam.get("sfm_points"):
+        pts_path = Path(camera_json).with_name(cam["sfm_points"])
+        try:
+            with np.load(pts_path) as z:
+                pts = np.asarray(z["points"], np.float64)
+        except (OSError, KeyError, ValueError) as e:
+            raise InputError(pts_path, f"not a readable SfM point file ({e})") from None
+        sfm = sfm_correction(objects, depth, source, pts, K, M)
+        for r in sfm:
+            if r["ratio"] is not None:
+                log.info("%s: %d SfM points in its mask, depth scaled by %.2f", r["id"], r["points"], r["ratio"])
     for p in planes:
         pr = (p.get("plane") or {}).get("person_probe")
         if pr:
@@ -389,7 +436,7 @@ def run(detect_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_np
         log.info("onnx depth aligned: scale %.4g, shift %.4g, median error %.1f%% on %d reference pixels",
                  align["scale"], align["shift"], 100 * align["median_rel_error"], align["reference_pixels"])
     meta = {"frame": "camera", "units": "m", "image": det.get("image", "background"), "method": method,
-            "codes": SOURCE_CODES, "planes": planes, "align": align, "producer": PRODUCER,
+            "codes": SOURCE_CODES, "planes": planes, "align": align, "sfm": sfm, "producer": PRODUCER,
             "known_fraction": float(np.isfinite(depth).mean()), "seconds": round(time.perf_counter() - t0, 2)}
     tmp = temp_dir_for(out_dir)
     try:

@@ -345,6 +345,13 @@ def test_rendered_tracking_shot_gets_sfm_at_the_metric_scale(tmp_path):
     assert travel == pytest.approx(true_travel, rel=0.1)                          # metric scale
     assert rec["checks"]["head_above_toes_frac"] == 1.0
     assert rec["camera_motion"]["checks"]["speed_ratio"] == pytest.approx(1.0, abs=0.3)
+    # the SfM cloud beside camera.json, in the world: much of it on the checkerboard floor (z = 0),
+    # nothing much under it
+    assert rec["sfm_points"] == "sfm_points.npz"
+    with np.load(tmp_path / "camera" / "sfm_points.npz") as z:
+        P = z["points"]
+    assert len(P) > 100 and np.isfinite(P).all()
+    assert np.mean(np.abs(P[:, 2]) < 0.05) > 0.2 and np.mean(P[:, 2] < -0.1) < 0.05
 
 
 def test_body_speed_of_a_runner_leaves_out_the_flight_phases():

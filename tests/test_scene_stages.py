@@ -227,3 +227,30 @@ def test_merge_shares_a_region_among_the_objects_detected_in_it():
     assert (by["chair"]["mask"] | by["table"]["mask"]).sum() == region.sum()   # the outline is kept
     assert by["chair"]["mask"][30, 80] and by["table"]["mask"][30, 20]
     assert by["chair"]["sources"] == ["regions", "centernet", "objectron"]
+
+
+def test_sfm_points_inside_an_object_correct_its_depth(room, tmp_path):
+    """A moving camera's SfM cloud: the points on a box (the truth) pull its depth, 20% too near,
+    back to the truth; the floor is left alone; the depth stage reads the cloud camera.json names."""
+    truth, label = room["depth"], room["label"]
+    K, M = room["K"], room["cam2world"]
+    box = label == 2
+    objects = [{"id": "obj00", "mask": box}]
+    depth_map = np.where(box, 0.8 * truth, truth).astype(np.float32)
+    source = np.where(box, depth.SOURCE_CODES["object"], depth.SOURCE_CODES["floor"]).astype(np.uint8)
+    vs, us = np.nonzero(box)
+    rays = depth.pixel_rays(K, F.WIDTH, F.HEIGHT)[vs[::7], us[::7]] * truth[vs[::7], us[::7], None]
+    pts = rays @ M[:3, :3].T + M[:3, 3]
+    before = depth_map[label == 0].copy()
+    rec = depth.sfm_correction(objects, depth_map, source, pts, K, M)
+    assert rec[0]["ratio"] == pytest.approx(1.25, rel=0.01) and rec[0]["points"] > 100
+    assert np.allclose(depth_map[box], truth[box], rtol=0.01)
+    assert np.array_equal(depth_map[label == 0], before)
+    # through the stage: camera.json names the cloud beside it
+    cam = json.loads(room["camera_json"].read_text())
+    cam_dir = tmp_path / "camera"
+    cam_dir.mkdir()
+    (cam_dir / "camera.json").write_text(json.dumps({**cam, "sfm_points": "sfm_points.npz"}))
+    np.savez(cam_dir / "sfm_points.npz", points=pts.astype(np.float32))
+    meta = depth.run(room["tmp"] / "detect", cam_dir / "camera.json", None, tmp_path / "depth", {})
+    assert meta["sfm"] is not None and max(r["points"] for r in meta["sfm"]) > 100

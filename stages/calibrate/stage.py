@@ -15,12 +15,15 @@ Then the world: contacts (still feet, else the foot-height minima of each step, 
 foot of every frame), the floor through them, upright (:func:`.world.upright_floor`: up is the
 head's side; a normal more than 15 deg from the body's vertical or the vertical vanishing
 direction is replaced by it), z up, floor z = 0, origin under the first camera; camera height,
-head height and head-above-toes checked and logged.
+head height and head-above-toes checked and logged. With the ``sfm`` model the cloud goes beside
+``camera.json`` as ``sfm_points.npz`` (world frame, metric; ``camera.json``'s ``sfm_points`` names
+it, null otherwise): the depth stage checks the objects' depth by it.
 """
 from __future__ import annotations
 
 import logging
 import os
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -30,7 +33,7 @@ from pipeline.formats import read_video_json
 from pipeline.logging import get_logger
 from scenemi import __version__
 from scenemi.errors import InputError
-from scenemi.core.io.atomic import write_json
+from scenemi.core.io.atomic import write_json, write_npz
 from scenemi.core.metrics import PATH_SMOOTH_S, smooth_path
 from scenemi.core.skeleton import JOINT_INDEX
 
@@ -47,6 +50,7 @@ from .world import (CONTACT_HEIGHTS, VP_BODY_MAX_DEG, VP_CHECK_WARN_DEG, body_sp
 
 #: The rotation model stands when the tracker measured at least this fraction of the frames.
 ROT_MIN_MEASURED_FRAC = 0.5
+SFM_POINTS_FILE = "sfm_points.npz"   # beside camera.json: the SfM cloud, world frame (sfm model only)
 #: SfM path check: a frame-to-frame camera step faster than
 #: ``JUMP_FACTOR * max(body speed p95, 1 m/s) + 1 m/s`` is a jump (a failed reconstruction).
 JUMP_FACTOR = 3.0
@@ -156,6 +160,8 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, groups, heights, vali
             scale, sinfo = sfm_floor_scale(sfm, P, heights, valid, plane)
         info["sfm"].update(sinfo)
         M = _cam0_from_cam(sfm, scale)
+        # the cloud, metric, in the first camera's frame (the depth stage checks objects by it)
+        info["_points_cam0"] = scale * (sfm["points"] - sfm["C"][0]) @ sfm["R"][0].T
         info["checks"] = check_sfm_path(M, J, valid, fps)
         if plane is not None:
             info["floor_normal_cam0"] = (sfm["R"][0] @ plane["normal"]).tolist()
@@ -342,6 +348,14 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
                  "n_frames": T},
     }
     tracked = cm.pop("_tracked_rot", None)
+    points_cam0 = cm.pop("_points_cam0", None)
+    record["sfm_points"] = None
+    if points_cam0 is not None and len(points_cam0):
+        # beside camera.json: the SfM cloud in the world frame, metric
+        pts_w = points_cam0 @ world_from_cam0[:3, :3].T + world_from_cam0[:3, 3]
+        name = Path(out_json).with_name(SFM_POINTS_FILE)
+        write_npz(name, {"frame": "world", "units": "m", "producer": PRODUCER}, points=pts_w.astype(np.float32))
+        record["sfm_points"] = SFM_POINTS_FILE
     write_json(out_json, record)
     extra = {"static": "static camera", "sfm": "moving camera (SfM)", "rotation": "rotating camera"}[model]
     plot_floor(plot_png, contacts, floor, cam2world if model == "static" else cam2world[0],
