@@ -116,6 +116,7 @@ class Target:
     base_z: float = 0.0
     free: FreeSpace | None = None
     collision_weight: float = 1.0
+    yaw_prior: tuple[float, float] | None = None   # (yaw rad, weight): a soft pull (Objectron's chair box)
     evals: int = 0
     _mask_keep: np.ndarray = field(default=None, repr=False)
     _buf: np.ndarray = field(default=None, repr=False)
@@ -280,7 +281,13 @@ def evaluate(target: Target, shape: Shape, params) -> tuple[float, float, float]
     target.evals += 1
     iou = target.iou(sil)
     col = collision(target, shape, params)
-    return iou - target.collision_weight * col, iou, col
+    score = iou - target.collision_weight * col
+    if target.yaw_prior is not None:
+        # soft: front and back silhouettes differ by only 0.02-0.05 IoU, and the prior itself can
+        # be turned front to back (chairs seen from behind), so it only tips near-ties
+        yaw0, w = target.yaw_prior
+        score -= w * (1.0 - math.cos(params[0] - yaw0)) / 2.0
+    return score, iou, col
 
 
 def collision(target: Target, shape: Shape, params) -> float:

@@ -86,6 +86,9 @@ DEFAULTS = {
     "objects_min_iou": 0.25,
     "objects_occlusion_fraction": 0.9,
     "objects_support": True,
+    "objects_chair_prior": True,             # Objectron's 3D chair box as a soft yaw prior
+    "objects_yaw_prior_weight": 0.25,        # its weight (times its confidence) against the IoU
+    "objects_yaw_prior_min_conf": 0.3,       # below it the box is as often turned front to back
 }
 #: Labels that are not objects of the scene.
 DROP_LABELS = ("person",)
@@ -508,7 +511,7 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
                                                    opt, search_kw, scratch, log)
                 elif kind is not None and shapes:
                     rec, shape, params = _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes,
-                                                    base_z, opt, search_kw, log)
+                                                    base_z, opt, search_kw, log, plate=plate)
                 else:
                     rec, shape, params = _extruded(oid, label, kind, mask, hidden, cam, depth, base_z)
             except InputError:
@@ -595,7 +598,34 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
     return result
 
 
-def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base_z, opt, search_kw, log):
+_CHAIR_MODEL: list = []        # Objectron's chair box model, loaded once per process
+
+
+def chair_yaw_prior(plate_bgr, mask: np.ndarray, box, cam, opt: dict, oid: str, log) -> tuple[dict | None, tuple | None]:
+    """Objectron's 3D box of a chair (:mod:`stages.detect.objectron3d`) as a world yaw: (record,
+    (yaw rad, weight) or None when its confidence is under ``objects_yaw_prior_min_conf``).
+    A missing or broken model gives no prior and a warning, not a failed stage."""
+    from stages.detect.objectron3d import ChairBox3D, fit_upright
+
+    try:
+        if not _CHAIR_MODEL:
+            _CHAIR_MODEL.append(ChairBox3D())
+        if box is None:
+            ys, xs = np.nonzero(mask)
+            box = [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]
+        kp, pres = _CHAIR_MODEL[0].box_keypoints(cv2.cvtColor(plate_bgr, cv2.COLOR_BGR2RGB), box)
+        f = fit_upright(kp, cam.K, cam.cam2world, score=pres)
+    except (InputError, ValueError) as exc:
+        log.warning("%s: no chair yaw prior (%s)", oid, exc)
+        return None, None
+    rec = {"yaw_deg": round(float(f.yaw_deg), 2), "confidence": round(float(f.confidence), 3),
+           "presence": round(float(pres), 4), "rms_px": round(float(f.rms_px), 2),
+           "used": bool(f.confidence >= float(opt["objects_yaw_prior_min_conf"]))}
+    prior = (math.radians(f.yaw_deg), float(opt["objects_yaw_prior_weight"]) * float(f.confidence)) if rec["used"] else None
+    return rec, prior
+
+
+def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base_z, opt, search_kw, log, plate=None):
     try:
         target = rt.make_target(cam, mask, hidden, depth, free, base_z=base_z,
                                 max_side=int(opt["objects_render_max_side"]),
@@ -605,6 +635,9 @@ def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base
         rec, shape, params = _extruded(oid, label, kind, mask, hidden, cam, depth, base_z)
         rec["fit"]["fallback_from_catalogue"] = str(exc)
         return rec, shape, params
+    prior_rec = None
+    if kind in ("chair", "armchair") and plate is not None and opt["objects_chair_prior"]:
+        prior_rec, target.yaw_prior = chair_yaw_prior(plate, mask, o.get("box"), cam, opt, oid, log)
     best, ranking = rt.retrieve(target, shapes, kind, refine_top=int(opt["objects_refine_top"]),
                                 near_kind_penalty=float(opt["objects_near_kind_penalty"]),
                                 max_candidates=int(opt["objects_max_candidates"]), **search_kw)
@@ -619,7 +652,7 @@ def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base
            "collision": round(float(best.collision), 4), "evals": best.evals, "search_seconds": round(best.seconds, 3),
            "ms_per_eval": round(1e3 * best.seconds / max(best.evals, 1), 3), "contact": target.contact_method,
            "trusted_sides": [s for s, t in zip(("left", "right", "top", "bottom"), target.trusted) if t],
-           "kind": kind, "ranking": ranking[:5]}
+           "kind": kind, "ranking": ranking[:5], "yaw_prior": prior_rec}
     rec = _record(oid, label, "catalogue", best.shape, best.params, base_z, fit=fit)
     return rec, best.shape, best.params
 
