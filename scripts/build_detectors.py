@@ -7,9 +7,9 @@ Run with the project's Python (it needs onnx and onnxruntime, and imports
 interpreter given by ``--python``, because tensorflow-cpu and tf2onnx are needed only here and
 must never enter the project's requirements::
 
-    python3 -m venv /tmp/detvenv
-    /tmp/detvenv/bin/pip install tensorflow-cpu==2.22.0 tf2onnx==1.17.0     # (or: --make-venv)
-    .venv/bin/python scripts/build_detectors.py --python /tmp/detvenv/bin/python \\
+    python3 -m venv .detvenv
+    .detvenv/bin/pip install tensorflow-cpu==2.22.0 tf2onnx==1.17.0     # (or: --make-venv)
+    .venv/bin/python scripts/build_detectors.py --python .detvenv/bin/python \\
         [--check-image some_photo.png] [--only objectron_3d_chair ...]
 
 Network: only ``npm pack`` (the npm registry) here, plus ``npm install`` of the pure-JS
@@ -135,8 +135,8 @@ SSD_DECODE = dict(type="ssd", boxes_output="box_encodings", scores_output="class
                   x_scale=10.0, y_scale=10.0, h_scale=5.0, w_scale=5.0,
                   apply_exponential_on_box_size=True, sigmoid_score=True, ignore_classes=[0])
 
-REBUILD = ("python3 -m venv /tmp/detvenv && /tmp/detvenv/bin/pip install " + " ".join(VENV_PACKAGES)
-           + " && .venv/bin/python scripts/build_detectors.py --python /tmp/detvenv/bin/python")
+REBUILD = ("python3 -m venv .detvenv && .detvenv/bin/pip install " + " ".join(VENV_PACKAGES)
+           + " && .venv/bin/python scripts/build_detectors.py --python .detvenv/bin/python")
 
 # run inside --python: tf2onnx's CLI with numpy 2's removed np.product put back
 TF2ONNX_WRAPPER = r"""
@@ -846,7 +846,7 @@ def make_venv(python: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--python", default="/tmp/detvenv/bin/python",
+    ap.add_argument("--python", default=".detvenv/bin/python",
                     help="interpreter with tensorflow-cpu and tf2onnx (a throwaway venv; default %(default)s)")
     ap.add_argument("--make-venv", action="store_true",
                     help=f"create the --python venv if it is missing ({' '.join(VENV_PACKAGES)})")
