@@ -266,6 +266,9 @@ def run(objects_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
                "raw_motion": check, "seconds": None,
                "meta": {"producer": PRODUCER, "objects": str(objects_dir), "camera": str(camera_json)}}
     bg = None
+    if not cam.get("static", True) and M.ndim == 3:   # moving: the scene is drawn from frame 0's camera
+        frame0 = objects_dir.resolve().parent / "frames" / "000000.jpg"
+        background = frame0 if frame0.is_file() else None
     if background is not None:
         bgi = cv2.imread(str(background))
         if bgi is not None and bgi.shape[:2] == (cam["height"], cam["width"]):

@@ -196,7 +196,7 @@ def read_camera(camera_json, width: int, height: int, log) -> Camera:
         raise InputError(p, f"needs K, cam2world, width, height ({type(exc).__name__}: {exc})") from None
     if M.ndim == 3:
         if not rec.get("static", False):
-            log.warning("moving camera: the background plate is placed with the first frame's pose")
+            log.info("moving camera: the objects are placed with the first frame's pose (detect's image is frame 0)")
         M = M[0]
     if M.shape != (4, 4) or not np.isfinite(M).all() or not np.isfinite(K).all():
         raise InputError(p, "cam2world must be a 4x4 (or one per frame) and K a finite 3x3")
@@ -453,6 +453,8 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
     dropped = len(det["objects"]) - len(objs)
     video_dir = detect_dir.resolve().parent
     bg_path = Path(background) if background is not None else video_dir / "segment" / "background.jpg"
+    if det.get("image") == "frame 0":   # a moving camera: detect looked at frame 0, not the plate
+        bg_path = video_dir / "frames" / "000000.jpg"
     plate = cv2.imread(str(bg_path), cv2.IMREAD_COLOR) if bg_path.is_file() else None
     if background is not None and plate is None:
         raise InputError(bg_path, "missing or unreadable background plate")
