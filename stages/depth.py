@@ -55,12 +55,6 @@ IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
 
 
 # ------------------------------------------------------------------------------------ geometry
-def pixel_rays(K: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(H, W, 3) camera-frame rays with z = 1."""
-    u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    return np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T
-
-
 def floor_contacts(mask: np.ndarray, fdepth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(columns, rows, floor depth) of where an object stands: the floor just below the lowest
     mask pixel of each of its columns (columns whose floor is unknown are left out)."""
@@ -135,28 +129,21 @@ def column_depth(mask: np.ndarray, fdepth: np.ndarray, rays: np.ndarray, cam2wor
     return out
 
 
-def plane_depth(plane: dict, rays: np.ndarray, cam2world: np.ndarray) -> np.ndarray:
-    """Camera-z depth of every ray's meeting with a world plane (NaN behind the camera)."""
-    R_, C = cam2world[:3, :3], cam2world[:3, 3]
-    n, p = np.asarray(plane["normal"]), np.asarray(plane["point"])
-    dirs = rays @ R_.T                                     # world direction per unit camera z
-    den = dirs @ n
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = ((p - C) @ n) / den
-    return np.where((t > 0) & np.isfinite(t), t, np.nan)
+def probe_vertices(motion, body, frames: np.ndarray) -> np.ndarray:
+    """(F, V', 3) world body vertices of the probed frames, about ``PROBE_VERTICES`` a frame:
+    posed once for every object the probe tests."""
+    V = np.asarray(body.pose(motion.local_rotmats[frames], motion.transl[frames], motion.skeleton))
+    return V[:, ::max(1, V.shape[1] // PROBE_VERTICES)]
 
 
-def person_probe(mask: np.ndarray, plane: dict, K: np.ndarray, cam2world: np.ndarray, motion, person_masks,
-                 body, frames: np.ndarray) -> dict:
+def person_probe(mask: np.ndarray, plane: dict, K: np.ndarray, cam2world: np.ndarray, V: np.ndarray, person_masks,
+                 frames: np.ndarray) -> dict:
     """Votes of the raw motion's body on where an object stands: for each probed frame and each
     body vertex that projects into the object's mask, is it seen (person mask set there: the body
     is in front) or hidden? Returns the votes and the signed shift along the plane's normal
     (towards the camera positive) that the majority asks for (0 when too few votes or they agree
-    with the plane already)."""
+    with the plane already). ``V``: :func:`probe_vertices` of ``frames``."""
     H, W = mask.shape
-    V = np.asarray(body.pose(motion.local_rotmats[frames], motion.transl[frames], motion.skeleton))
-    step = max(1, V.shape[1] // PROBE_VERTICES)
-    V = V[:, ::step]
     w2c = np.linalg.inv(cam2world)
     n, p = np.asarray(plane["normal"]), np.asarray(plane["point"])
     seen_front, hidden_front = [], []
@@ -234,8 +221,8 @@ def geometric_depth(objects: list[dict], floor: np.ndarray, K: np.ndarray, cam2w
     """Depth and source maps from the floor and the objects' contact planes (see the module
     docstring). ``objects``: dicts with "id" and "mask" (bool, full size); ``probe(mask, plane)``:
     the person probe (None: off). Returns depth, source, per-object plane records."""
-    rays = pixel_rays(K, width, height)
-    fdepth = R.floor_depth(K, cam2world, width, height)
+    rays = R.pixel_rays(K, width, height)
+    fdepth = R.floor_depth(K, cam2world, width, height, rays=rays)
     depth = np.full((height, width), np.nan, np.float32)
     source = np.zeros((height, width), np.uint8)
     fl = floor & np.isfinite(fdepth)
@@ -394,8 +381,10 @@ def run(detect_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_np
             m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             return None if m is None or m.shape != (H, W) else m > 127
 
+        V = probe_vertices(motion, body, frames)
+
         def probe(mask, plane):  # noqa: F811
-            return person_probe(mask, plane, K, M, motion, person_mask, body, frames)
+            return person_probe(mask, plane, K, M, V, person_mask, frames)
 
     depth, source, planes = geometric_depth(objects, floor, K, M, W, H, probe=probe, log=log)
     sfm = None

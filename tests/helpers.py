@@ -39,3 +39,20 @@ def make_clip(folder: Path, images: list[np.ndarray]) -> Path:
         assert cv2.imwrite(str(src / f"{i:04d}.png"), img)
     frames.run(src, folder / "frames", {})
     return folder / "frames" / "video.json"
+
+
+def union_of_boxes(specs):
+    """One trimesh of boxes given as (min xyz, max xyz) in the object frame (m, z up): a piece of
+    furniture built from its seat, top and legs."""
+    import trimesh
+
+    parts = []
+    for lo, hi in specs:
+        lo, hi = np.array(lo, float), np.array(hi, float)
+        parts.append(trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2)))
+    return trimesh.util.concatenate(parts)
+
+
+def legs(w, d, h, t=0.04):
+    """The four (min, max) leg boxes of a w x d piece of furniture, h high, legs t thick."""
+    return [((x, y, 0.0), (x + t, y + t, h)) for x in (-w / 2, w / 2 - t) for y in (-d / 2, d / 2 - t)]

@@ -27,6 +27,8 @@ from stages.objects.external import ExternalMeshError
 from stages.objects.shapes import FreeSpace, from_item
 from stages.objects.silhouette import Camera, render_silhouette, visible_iou
 
+from helpers import legs, union_of_boxes
+
 W, H, F = 480, 360, 450.0
 TILT = math.radians(15)
 
@@ -35,18 +37,6 @@ def _camera() -> Camera:
     K = np.array([[F, 0, W / 2 - 0.5], [0, F, H / 2 - 0.5], [0, 0, 1.0]])
     up_cam = np.array([0.0, -math.cos(TILT), -math.sin(TILT)])        # world up in the camera frame
     return Camera(K, world_from_floor(up_cam, 1.5), W, H)
-
-
-def _boxes(specs) -> trimesh.Trimesh:
-    parts = []
-    for lo, hi in specs:
-        lo, hi = np.array(lo, float), np.array(hi, float)
-        parts.append(trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2)))
-    return trimesh.util.concatenate(parts)
-
-
-def _legs(w, d, h, t=0.04):
-    return [((x, y, 0.0), (x + t, y + t, h)) for x in (-w / 2, w / 2 - t) for y in (-d / 2, d / 2 - t)]
 
 
 def _item(rid, name, kind, mesh) -> FurnitureItem:
@@ -59,10 +49,10 @@ def _item(rid, name, kind, mesh) -> FurnitureItem:
 @pytest.fixture(scope="module")
 def library() -> FurnitureLibrary:
     # a chair (back at -y: not symmetric), a table, a stool; boxes that touch but do not overlap
-    chair = _boxes([((-0.225, -0.225, 0.42), (0.225, 0.225, 0.46)), ((-0.225, -0.225, 0.46), (0.225, -0.185, 0.9))]
-                   + _legs(0.45, 0.45, 0.42))
-    table = _boxes([((-0.5, -0.3, 0.7), (0.5, 0.3, 0.74))] + _legs(1.0, 0.6, 0.7))
-    stool = _boxes([((-0.175, -0.175, 0.6), (0.175, 0.175, 0.64))] + _legs(0.35, 0.35, 0.6))
+    chair = union_of_boxes([((-0.225, -0.225, 0.42), (0.225, 0.225, 0.46)), ((-0.225, -0.225, 0.46), (0.225, -0.185, 0.9))]
+                   + legs(0.45, 0.45, 0.42))
+    table = union_of_boxes([((-0.5, -0.3, 0.7), (0.5, 0.3, 0.74))] + legs(1.0, 0.6, 0.7))
+    stool = union_of_boxes([((-0.175, -0.175, 0.6), (0.175, 0.175, 0.64))] + legs(0.35, 0.35, 0.6))
     items = [_item("c1", "Chair", "chair", chair), _item("t1", "Table", "table", table),
              _item("s1", "Stool", "stool", stool)]
     items[1].top_height = 0.74

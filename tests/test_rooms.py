@@ -19,20 +19,9 @@ from scenemi.data.rooms.solids import _odd_edges
 from scenemi.core.scene import Scene
 from scenemi.core.baselines import interpolate
 
+from helpers import legs, union_of_boxes
+
 FIX = Path(__file__).parent / "fixtures" / "mocap"
-
-
-def _boxes(specs):
-    """Union (as one mesh) of boxes given as (min xyz, max xyz) in the object frame (m, z up)."""
-    parts = []
-    for lo, hi in specs:
-        lo, hi = np.array(lo, float), np.array(hi, float)
-        parts.append(trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2)))
-    return trimesh.util.concatenate(parts)
-
-
-def _legs(w, d, h, t=0.04):
-    return [((x, y, 0.0), (x + t, y + t, h)) for x in (-w / 2, w / 2 - t) for y in (-d / 2, d / 2 - t)]
 
 
 def _write_obj(mesh, path):
@@ -46,12 +35,12 @@ def _write_obj(mesh, path):
 def library_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("furniture")
     (root / "models").mkdir()
-    table = _boxes([((-0.4, -0.3, 0.71), (0.4, 0.3, 0.75))] + _legs(0.8, 0.6, 0.71))
-    chair = _boxes([((-0.225, -0.2, 0.38), (0.225, 0.25, 0.42)), ((-0.225, -0.25, 0.38), (0.225, -0.2, 0.90))]
-                   + _legs(0.45, 0.5, 0.38))
+    table = union_of_boxes([((-0.4, -0.3, 0.71), (0.4, 0.3, 0.75))] + legs(0.8, 0.6, 0.71))
+    chair = union_of_boxes([((-0.225, -0.2, 0.38), (0.225, 0.25, 0.42)), ((-0.225, -0.25, 0.38), (0.225, -0.2, 0.90))]
+                   + legs(0.45, 0.5, 0.38))
     seat = trimesh.creation.cylinder(radius=0.175, height=0.04,
                                      transform=trimesh.transformations.translation_matrix((0, 0, 0.58)))
-    stool = trimesh.util.concatenate([seat, _boxes(_legs(0.3, 0.3, 0.56))])
+    stool = trimesh.util.concatenate([seat, union_of_boxes(legs(0.3, 0.3, 0.56))])
     _write_obj(table, root / "models" / "table.obj")
     _write_obj(chair, root / "models" / "chair.obj")
     _write_obj(stool, root / "models" / "stool.obj")

@@ -239,7 +239,7 @@ def test_sfm_points_inside_an_object_correct_its_depth(room, tmp_path):
     depth_map = np.where(box, 0.8 * truth, truth).astype(np.float32)
     source = np.where(box, depth.SOURCE_CODES["object"], depth.SOURCE_CODES["floor"]).astype(np.uint8)
     vs, us = np.nonzero(box)
-    rays = depth.pixel_rays(K, F.WIDTH, F.HEIGHT)[vs[::7], us[::7]] * truth[vs[::7], us[::7], None]
+    rays = R.pixel_rays(K, F.WIDTH, F.HEIGHT)[vs[::7], us[::7]] * truth[vs[::7], us[::7], None]
     pts = rays @ M[:3, :3].T + M[:3, 3]
     before = depth_map[label == 0].copy()
     rec = depth.sfm_correction(objects, depth_map, source, pts, K, M)

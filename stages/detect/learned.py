@@ -271,6 +271,19 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float,
 # the detector
 # ----------------------------------------------------------------------------------------------
 
+def check_model_file(path: Path, entry: Mapping, what: str, verify: bool = True) -> None:
+    """InputError naming ``path`` when a shipped model is missing or, with ``verify``, differs
+    from its manifest ``entry`` (``size``, ``sha256`` where the entry has them): a truncated or
+    replaced file is named as such instead of failing somewhere inside onnxruntime."""
+    if not path.is_file():
+        raise InputError(path, f"{what} is missing; {REBUILD_HINT}")
+    if verify and "size" in entry and path.stat().st_size != int(entry["size"]):
+        raise InputError(path, f"{what} is corrupt: {path.stat().st_size} bytes, the manifest says "
+                               f"{entry['size']}; {REBUILD_HINT}")
+    if verify and "sha256" in entry and sha256_file(path) != entry["sha256"]:
+        raise InputError(path, f"{what} is corrupt: its sha256 differs from the manifest's; {REBUILD_HINT}")
+
+
 class OnnxDetector:
     """One ONNX detector described by its manifest entry: preprocess, run, decode, filter.
 
@@ -292,14 +305,7 @@ class OnnxDetector:
         self.path = Path(model_path)
         self.entry = dict(entry)
         self.name = str(entry.get("detector", self.path.stem))
-        if not self.path.is_file():
-            raise InputError(self.path, f"detector model '{self.name}' is missing; {REBUILD_HINT}")
-        if verify and "size" in entry and self.path.stat().st_size != int(entry["size"]):
-            raise InputError(self.path, f"detector model '{self.name}' is corrupt: "
-                             f"{self.path.stat().st_size} bytes, the manifest says {entry['size']}; {REBUILD_HINT}")
-        if verify and "sha256" in entry and sha256_file(self.path) != entry["sha256"]:
-            raise InputError(self.path, f"detector model '{self.name}' is corrupt: its sha256 "
-                             f"differs from the manifest's; {REBUILD_HINT}")
+        check_model_file(self.path, entry, f"detector model '{self.name}'", verify)
         try:
             inp = entry["input"]
             self.input_name = str(inp["name"])

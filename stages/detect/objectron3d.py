@@ -78,13 +78,12 @@ from typing import Mapping
 import cv2
 import numpy as np
 
-from scenemi.core.io import sha256_file
 from scenemi.errors import InputError
 
-MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+from .learned import MANIFEST_NAME, MODELS_DIR, REBUILD_HINT, check_model_file, read_manifest
+
 MODEL_FILE = "objectron_3d_chair.onnx"
 DETECTOR_NAME = "objectron_3d_chair"
-REBUILD_HINT = "rebuild it with scripts/build_detectors.py"
 
 #: The model's tensors and MediaPipe's options (box_landmark_cpu.pbtxt); the manifest entry's
 #: ``input`` / ``outputs`` / ``decode`` override them when given.
@@ -219,14 +218,7 @@ class ChairBox3D:
         self.path = Path(model_path)
         e = {**DEFAULT_ENTRY, **dict(entry or {})}
         self.entry = e
-        if not self.path.is_file():
-            raise InputError(self.path, f"the Objectron chair model is missing; {REBUILD_HINT}")
-        if verify and "size" in e and self.path.stat().st_size != int(e["size"]):
-            raise InputError(self.path, f"the Objectron chair model is corrupt: {self.path.stat().st_size} "
-                             f"bytes, the manifest says {e['size']}; {REBUILD_HINT}")
-        if verify and "sha256" in e and sha256_file(self.path) != e["sha256"]:
-            raise InputError(self.path, f"the Objectron chair model is corrupt: its sha256 differs from "
-                             f"the manifest's; {REBUILD_HINT}")
+        check_model_file(self.path, e, "the Objectron chair model", verify)
         try:
             self.input_name = str(e["input"]["name"])
             self.size = int(e["input"]["shape"][1])
@@ -287,13 +279,10 @@ class ChairBox3D:
 
 
 def _manifest_entry(models_dir: Path, file: str) -> dict:
-    import json
-
-    path = Path(models_dir) / "MANIFEST.json"
-    try:
-        return dict(json.loads(path.read_text())["assets"][file])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise InputError(path, f"no entry for {file} in the detector manifest ({exc!r}); {REBUILD_HINT}") from exc
+    assets = read_manifest(models_dir)["assets"]
+    if not isinstance(assets.get(file), dict):
+        raise InputError(Path(models_dir) / MANIFEST_NAME, f"no entry for {file} in the detector manifest; {REBUILD_HINT}")
+    return dict(assets[file])
 
 
 # ----------------------------------------------------------------------------------------------

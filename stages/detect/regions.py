@@ -60,12 +60,18 @@ class Region:
     touches_frame: bool         # cut by the bottom or a side of the picture
 
 
-def floor_depth(K: np.ndarray, cam2world: np.ndarray, width: int, height: int,
-                max_floor_m: float = MAX_FLOOR_M) -> np.ndarray:
-    """(H, W) camera-z depth (m) of the floor z = 0 at every pixel; NaN where the ray misses it
-    (at or above the horizon, or farther than ``max_floor_m`` horizontally from the camera)."""
+def pixel_rays(K: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) camera-frame rays with z = 1, one per pixel (pixel centres at integers)."""
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T     # camera z = 1
+    return np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T
+
+
+def floor_depth(K: np.ndarray, cam2world: np.ndarray, width: int, height: int,
+                max_floor_m: float = MAX_FLOOR_M, rays: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) camera-z depth (m) of the floor z = 0 at every pixel; NaN where the ray misses it
+    (at or above the horizon, or farther than ``max_floor_m`` horizontally from the camera).
+    ``rays``: :func:`pixel_rays` of ``K`` when the caller has them already."""
+    rays = pixel_rays(K, width, height) if rays is None else rays
     R, C = cam2world[:3, :3], cam2world[:3, 3]
     dz = rays @ R[2]                                                       # world z per unit camera z
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -221,10 +227,8 @@ def floor_mask(image_rgb: np.ndarray, fdepth: np.ndarray, seeds_uv: np.ndarray, 
     return mask, info
 
 
-def _fit_line(x: np.ndarray, y: np.ndarray, w: np.ndarray | None = None) -> tuple[float, float]:
+def _fit_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     A = np.stack([x, np.ones_like(x)], 1)
-    if w is not None:
-        A, y = A * w[:, None], y * w
     a, b = np.linalg.lstsq(A, y, rcond=None)[0]
     return float(a), float(b)
 

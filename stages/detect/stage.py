@@ -98,13 +98,12 @@ def _learned(img_full: np.ndarray, names, thresholds, log) -> list:
     return [d for d in dets if d.label not in DROP_LABELS and d.label != "unknown"]
 
 
-def region_top_height(mask: np.ndarray, fdepth: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> float:
+def region_top_height(mask: np.ndarray, fdepth: np.ndarray, rays: np.ndarray, cam2world: np.ndarray) -> float:
     """Height above the floor (m) of a region's top, with every column standing on its own floor
-    contact (:func:`stages.depth.column_depth`); NaN when no column reaches the floor."""
-    from stages.depth import column_depth, pixel_rays
+    contact (:func:`stages.depth.column_depth`; ``rays``: :func:`regions.pixel_rays` of the
+    image); NaN when no column reaches the floor."""
+    from stages.depth import column_depth
 
-    H, W = mask.shape
-    rays = pixel_rays(K, W, H)
     d = column_depth(mask, fdepth, rays, cam2world)
     ok = np.isfinite(d)
     if not ok.any():
@@ -119,8 +118,9 @@ def split_walls(regions: list, fdepth: np.ndarray, K: np.ndarray, cam2world: np.
     wall (or the room's edge), not something a person sits on or walks round; one lower than
     ``FLAT_HEIGHT_M`` is a patch of floor (a rug, a shadow) to a walking body."""
     keep, out = [], []
+    rays = R.pixel_rays(K, fdepth.shape[1], fdepth.shape[0]) if regions else None
     for r in regions:
-        h = region_top_height(r[0], fdepth, K, cam2world)
+        h = region_top_height(r[0], fdepth, rays, cam2world)
         cut = bool(r[0][0].any())
         wall = np.isfinite(h) and (h > WALL_HEIGHT_M or (cut and h > WALL_CUT_HEIGHT_M))
         flat = np.isfinite(h) and h < FLAT_HEIGHT_M
