@@ -131,38 +131,27 @@ def preview(path: Path, background: np.ndarray | None, K: np.ndarray, cam2world:
 
     img = background.copy() if background is not None else np.full((height, width, 3), 255, np.uint8)
     over = img.copy()
-    w2c = np.linalg.inv(cam2world)
-    order = []
+    # each object's projected triangles once, far objects first (the floor is only drawn from above)
+    drawn = []
     for k, (name, m) in enumerate(parts):
-        V = np.asarray(m.vertices)
-        Pc = V @ w2c[:3, :3].T + w2c[:3, 3]
-        order.append((float(np.median(Pc[:, 2])), k, name, m))
-    for _, k, name, m in sorted(order, reverse=True):   # far first
-        uv, z = project(np.asarray(m.vertices), K, cam2world)
-        F = np.asarray(m.faces)
-        ok = (z[F] > 0.05).all(1)
-        tri = np.round(uv[F[ok]]).astype(np.int32)
-        if not len(tri):
-            continue
-        c = tuple(int(x) for x in _colour(k)[:3])
         if name == "floor":
             continue
+        uv, z = project(np.asarray(m.vertices), K, cam2world)
+        F = np.asarray(m.faces)
+        tri = np.round(uv[F[(z[F] > 0.05).all(1)]]).astype(np.int32)
+        drawn.append((float(np.median(z)), k, name, tri, tuple(int(x) for x in _colour(k)[:3])[::-1]))
+    drawn.sort(key=lambda d: d[:2], reverse=True)
+    for _, _, _, tri, c in drawn:
         for t in tri:   # one by one: a single fillPoly of many triangles fills by parity
-            cv2.fillConvexPoly(over, t, c[::-1])
+            cv2.fillConvexPoly(over, t, c)
     img = cv2.addWeighted(over, 0.45, img, 0.55, 0)
     fs = 0.55 * max(1.0, width / 640)
-    for _, k, name, m in sorted(order, reverse=True):
-        if name == "floor":
-            continue
-        uv, z = project(np.asarray(m.vertices), K, cam2world)
-        F = np.asarray(m.faces)
-        ok = (z[F] > 0.05).all(1)
+    for _, _, name, tri, c in drawn:
         mask = np.zeros((height, width), np.uint8)
-        for t in np.round(uv[F[ok]]).astype(np.int32):
+        for t in tri:
             cv2.fillConvexPoly(mask, t, 1)
         cnt, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        c = tuple(int(x) for x in _colour(k)[:3])
-        cv2.drawContours(img, cnt, -1, c[::-1], 2)
+        cv2.drawContours(img, cnt, -1, c, 2)
         if cnt:
             x, y, _, _ = cv2.boundingRect(max(cnt, key=cv2.contourArea))
             cv2.putText(img, name, (x + 3, y + 16), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
