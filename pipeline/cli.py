@@ -3,7 +3,9 @@
     scenemi convert IN OUT [--asf SKELETON.asf] [--fps 30]
     scenemi metrics MOTION [--scene MESH] [--reference MOTION] [--keyframes N]
     scenemi run VIDEOS [--results DIR] [--cores N] [--target RULE] [-- SNAKEMAKE ARGS...]
-    scenemi train ... / scenemi sample ...   (the SceneMI model: scenemi/model/cli_model.py)
+    scenemi refine --motion M [--scene S]      (clean up captured motion in a known scene)
+    scenemi inbetween --keyframes K [--scene S] (key poses -> a full motion; alias `sample`)
+    scenemi train ...                           (the SceneMI model: scenemi/model/cli_model.py)
 
 Bad input ends with one line naming the file and the problem, and exit status 2.
 """
@@ -19,7 +21,7 @@ from scenemi.errors import InputError
 def _convert(args) -> dict:
     from scenemi.core.retarget import export_motion, import_motion
 
-    motion = import_motion(args.input, asf=args.asf, fps=args.fps)
+    motion = import_motion(args.input, asf=args.asf, fps=args.fps, mapping=args.joint_map)
     export_motion(args.output, motion)
     return {"output": args.output, "frames": len(motion), "fps": motion.fps,
             "height_m": round(motion.skeleton.height(), 3), "source_skeleton": motion.meta.get("source_skeleton")}
@@ -56,21 +58,38 @@ def _metrics(args) -> dict:
 
 def _run(args) -> dict:
     """The workflow on a folder of videos: snakemake with --keep-going (one bad video does not
-    stop the others); extra arguments after ``--`` go to snakemake as they are."""
+    stop the others) and --rerun-incomplete (a killed run's half outputs are redone); extra
+    arguments after ``--`` go to snakemake as they are. Snakemake's own progress goes to stderr;
+    then a summary per video (finished, or the stage it failed at and its log) goes to stderr
+    and to <results>/summary.json, and is returned (printed as JSON on stdout)."""
     import os
     import subprocess
     from pathlib import Path
+
+    from pipeline.paths import discover_videos
+    from pipeline.run_summary import format_summary, summarize, write_summary
 
     snakefile = Path(__file__).resolve().parents[1] / "workflows" / "Snakefile"
     if not snakefile.is_file():
         raise InputError(snakefile, "the workflow is not installed next to the package (use a source checkout)")
     if not os.path.isdir(args.videos):
         raise InputError(args.videos, "no such folder of videos")
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(snakefile), "--cores", str(args.cores), "--keep-going",
+    videos = list(discover_videos(args.videos))  # a folder holding no videos fails here, in one line
+    cores = str(args.cores) if args.cores else "all"
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(snakefile), "--cores", cores,
+           "--keep-going", "--rerun-incomplete",
            *([args.target] if args.target else []), *args.snakemake_args,
            "--config", f"videos={args.videos}", f"results={args.results}"]
-    code = subprocess.call(cmd)
-    return {"returncode": code, "results": args.results, "command": cmd[2:]}
+    try:  # snakemake's stdout joins its stderr, so this command's stdout is the one JSON document
+        out_fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # a captured stderr (pytest, io.StringIO)
+        out_fd = None
+    code = subprocess.call(cmd, stdout=out_fd)
+    summary = summarize(args.results, videos, target=args.target, returncode=code)
+    path = write_summary(summary, Path(args.results) / "summary.json")
+    print(f"\nscenemi run: {format_summary(summary)}\nsummary: {path}", file=sys.stderr)
+    return {"returncode": code, "results": args.results, "command": cmd[2:], "summary": os.fspath(path),
+            "totals": summary["totals"], "videos": summary["videos"]}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -82,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("output")
     c.add_argument("--asf", help="ASF skeleton for an .amc input")
     c.add_argument("--fps", type=float, default=30.0, help="output frame rate for mocap imports (default 30)")
+    c.add_argument("--joint-map", help="JSON mapping of a BVH's joint names to SMPL-22 names, where the name "
+                                       "heuristics fall short (docs/motion-import.md)")
     c.set_defaults(func=_convert)
 
     m = sub.add_parser("metrics", help="print a motion's metrics as JSON")
@@ -94,15 +115,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run the workflow on a folder of videos")
     r.add_argument("videos")
-    r.add_argument("--results", default="results")
-    r.add_argument("--cores", type=int, default=2)
+    r.add_argument("--results", default="results", help="results folder (default: results)")
+    r.add_argument("--cores", type=int, default=None, help="cores snakemake may use (default: all of them)")
     r.add_argument("--target", help="a rule to stop at, e.g. all_frames (default: everything)")
     r.set_defaults(func=_run)
 
-    from scenemi.model.cli_model import add_sample_parser, add_train_parser
+    from scenemi.model.cli_model import add_refine_parser, add_sample_parser, add_train_parser
 
     add_train_parser(sub)
-    add_sample_parser(sub)
+    add_sample_parser(sub)     # `inbetween` (alias `sample`)
+    add_refine_parser(sub)
     return p
 
 

@@ -117,6 +117,33 @@ class Config:
     """Add a support where the raw motion sits or lies with nothing under it."""
     scene_sdf_step: float = 0.05
     """Spacing (metres) of the assembled scene's signed-distance grid (``scene/sdf.npz``)."""
+    keyframe_every: int = 15
+    """Frames between SceneMI's key poses taken from the raw motion (paper: 15); the first and
+    last confident frames are always keys."""
+    keyframe_min_visibility: float = 0.5
+    """A frame gives a key only when its joints' mean landmark visibility reaches this."""
+    keyframe_max_reproj_factor: float = 3.0
+    """... and its reprojection error is at most this many times the clip's median."""
+    keyframe_prefilter_median: int = 5
+    """Robust pre-filter of the key poses: running median over this many frames (1: off)."""
+    keyframe_prefilter_sigma: float = 2.0
+    """... then a Gaussian of this many frames (0: off)."""
+    refine_steps: int = 100
+    """SceneMI sampling steps (respaced DDIM below the model's 1000; 1000: the full sampler)."""
+    refine_guidance: float = 2.5
+    """Classifier-free guidance weight of the scene (paper: 2.5)."""
+    refine_t_star: int | None = 20
+    """Noise-aware sampling: keys are imputed only while t > T* (paper: 20); null: the model's."""
+    refine_overlap: int = 60
+    """Frames each autoregressive 121-frame window reuses from the previous one (paper: 60)."""
+    refine_use_scene: bool = True
+    """Give SceneMI the reconstructed scene (false: the model runs without scene)."""
+    refine_checkpoint: str | None = None
+    """A SceneMI checkpoint (.safetensors / .pt); null: $SCENEMI_CHECKPOINT, else the shipped one."""
+    refine_device: str | None = None
+    """torch device for refine (cpu, cuda, cuda:1); null: a GPU when present, else the CPU."""
+    refine_seed: int = 0
+    """Seed of SceneMI's sampling noise (the same inputs and seed give the same motion)."""
 
 
 _SCHEMA_CACHE: dict | None = None

@@ -76,8 +76,15 @@ _ARTIFACTS: dict[str, tuple[str, str | None]] = {
     "scene_json": ("scene", "objects.json"),
     "scene_preview": ("scene", "preview.png"),
     "keyframes": ("keyframes", "keyframes.npz"),
+    "keyframes_plot": ("keyframes", "keyframes.png"),
     "motion_refined": ("refine", "motion.npz"),
+    "motion_refined_bvh": ("refine", "motion.bvh"),
+    "refine_overlay": ("refine", "overlay.mp4"),
+    "refine_render": ("refine", "render.png"),
     "metrics_json": ("eval", "metrics.json"),
+    "metrics_plot": ("eval", "metrics.png"),
+    "viewer_html": ("eval", "viewer.html"),
+    "hsi_glb": ("eval", "scene_motion.glb"),
 }
 
 
@@ -248,6 +255,34 @@ class Layout:
     def metrics_json(self, video: str) -> Path:
         """``eval/metrics.json``: {"raw": {...}, "refined": {...}}."""
         return self._artifact("metrics_json", video)
+
+    def keyframes_plot(self, video: str) -> Path:
+        """``keyframes/keyframes.png``: the key poses chosen, moved and dropped, on the raw motion."""
+        return self._artifact("keyframes_plot", video)
+
+    def motion_refined_bvh(self, video: str) -> Path:
+        """``refine/motion.bvh``: the SceneMI result as BVH (SMPL-22 names, metres, z up)."""
+        return self._artifact("motion_refined_bvh", video)
+
+    def refine_overlay(self, video: str) -> Path:
+        """``refine/overlay.mp4``: the raw (left) and the refined (right) body projected on the video."""
+        return self._artifact("refine_overlay", video)
+
+    def refine_render(self, video: str) -> Path:
+        """``refine/render.png``: the refined body in the reconstructed scene, rendered."""
+        return self._artifact("refine_render", video)
+
+    def metrics_plot(self, video: str) -> Path:
+        """``eval/metrics.png``: raw against refined metrics, and per-frame curves."""
+        return self._artifact("metrics_plot", video)
+
+    def viewer_html(self, video: str) -> Path:
+        """``eval/viewer.html``: a self-contained page that plays raw and refined body in the scene."""
+        return self._artifact("viewer_html", video)
+
+    def hsi_glb(self, video: str) -> Path:
+        """``eval/scene_motion.glb``: the scene and the animated refined body, for Blender."""
+        return self._artifact("hsi_glb", video)
 
     # -- logs and benchmarks ------------------------------------------------------------
     def log(self, stage: str, video: str) -> Path:

@@ -10,8 +10,8 @@ PYTHON="${PYTHON:-python3}"
 TORCH_SPEC="${TORCH_SPEC:-torch==2.13.0}"
 
 # System libraries: open3d needs libusb; ffmpeg encodes overlay videos; libgl/libglib for OpenCV
-# wheels on minimal images.
-APT_PKGS="libusb-1.0-0 ffmpeg libgl1 libglib2.0-0"
+# wheels on minimal images; chromium checks the 3D viewer page headless in the tests.
+APT_PKGS="libusb-1.0-0 ffmpeg libgl1 libglib2.0-0 chromium"
 if command -v apt-get >/dev/null 2>&1; then
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   missing=""

@@ -2,8 +2,12 @@
 
 Output folder ``out_dir`` (``<results>/<video>/scene/``), published atomically::
 
-    scene.glb      one named node per object (its id) and "floor", coloured; opens in Blender
-    scene.ply      every part merged into one mesh, world frame
+    scene.glb      one named node per object (its id) and "floor", coloured, under one root node
+                   "scenemi_world"; y up as glTF requires: the root rotates our world (z up) by
+                   -90 deg about x, (x, y, z) -> (x, z, -y), and the vertices inside it are world
+                   metres; opens upright in Blender. Read it back in z up with
+                   ``stages.gltf_export.read_scene_parts`` or ``scenemi.core.scene.load_scene``
+    scene.ply      every part merged into one mesh, world frame (z up, as it is: no axis change)
     sdf.npz        sdf (nx, ny, nz) float32, min (3,), max (3,): the signed distance (negative
                    inside) on a regular grid, indexed [x, y, z] (PROX's convention), what
                    ``scenemi.core.scene.load_scene`` reads; floor included (a slab under z = 0)
@@ -31,6 +35,7 @@ from pipeline.formats import read_camera_json, read_json_record
 from pipeline.logging import get_logger
 from scenemi.core.io.atomic import publish_dir, temp_dir_for, write_json, write_npz
 from scenemi.errors import InputError
+from stages.gltf_export import Z_UP_TO_Y_UP
 
 PRODUCER = "stages.assemble"
 FLOOR_THICKNESS = 0.2
@@ -40,6 +45,7 @@ SDF_MARGIN = 0.3          # grid reaches this far beyond the parts
 SDF_TOP = 2.5             # the grid's top above the floor at least (a standing body's head)
 INSIDE_TOLERANCE = 0.02   # body vertices deeper than this inside an object count
 CHECK_FRAMES = 120        # frames of the raw motion checked against the furniture
+GLB_ROOT = "scenemi_world"  # scene.glb's root node: our z-up world -> glTF's y up
 
 
 def read_objects(objects_dir: Path) -> dict:
@@ -117,6 +123,23 @@ def body_inside(furniture: list, motion, body, frames: np.ndarray) -> dict:
     inside = (d < -INSIDE_TOLERANCE).any(1)
     return {"frames_checked": int(len(frames)), "inside_frame_ratio": float(inside.mean()),
             "max_depth_m": float(max(0.0, -d.min()))}
+
+
+def scene_glb(named_meshes: list[tuple[str, "object"]]) -> bytes:
+    """Binary glTF of (name, world-frame trimesh) pairs, y up as glTF requires: one root node
+    ``GLB_ROOT`` whose matrix is ``Z_UP_TO_Y_UP`` ((x, y, z) -> (x, z, -y)), and under it one node
+    per mesh, named as given, its vertices our world coordinates (z up, metres) and its own
+    visual (colours) kept."""
+    import trimesh
+
+    scene = trimesh.Scene(metadata={"frame": "world", "units": "m", "producer": PRODUCER,
+                                    "up": f"glTF y up; z up inside the root node {GLB_ROOT!r}"})
+    root = np.eye(4)
+    root[:3, :3] = Z_UP_TO_Y_UP
+    scene.graph.update(frame_from=scene.graph.base_frame, frame_to=GLB_ROOT, matrix=root)
+    for name, m in named_meshes:
+        scene.add_geometry(m, node_name=name, geom_name=name, parent_node_name=GLB_ROOT)
+    return scene.export(file_type="glb")
 
 
 def _colour(k: int) -> np.ndarray:
@@ -236,14 +259,14 @@ def run(objects_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         log.info("raw motion inside an object in %.1f%% of %d frames checked (deepest %.2f m)",
                  100 * check["inside_frame_ratio"], check["frames_checked"], check["max_depth_m"])
 
-    scene = trimesh.Scene()
+    named = []
     for k, (o, m) in enumerate(parts):
         mm = m.copy()
         mm.visual.face_colors = _colour(k)
-        scene.add_geometry(mm, node_name=o["id"], geom_name=o["id"])
+        named.append((o["id"], mm))
     fm = floor.copy()
     fm.visual.face_colors = np.array([200, 200, 200, 255], np.uint8)
-    scene.add_geometry(fm, node_name="floor", geom_name="floor")
+    named.append(("floor", fm))
     objs = []
     for o, m in parts:
         objs.append({**o, "world_bounds": np.asarray(m.bounds).tolist()})
@@ -264,7 +287,7 @@ def run(objects_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
             bg = bgi
     tmp = temp_dir_for(out_dir)
     try:
-        (tmp / "scene.glb").write_bytes(scene.export(file_type="glb"))
+        (tmp / "scene.glb").write_bytes(scene_glb(named))
         trimesh.util.concatenate(meshes).export(tmp / "scene.ply")
         write_npz(tmp / "sdf.npz", {"frame": "world", "units": "m", "producer": PRODUCER, "indexing": "xyz"},
                   sdf=sdf, min=lo, max=hi)

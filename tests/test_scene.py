@@ -113,6 +113,27 @@ def test_load_ply_npz_and_prox_json(tmp_path):
     np.testing.assert_allclose(s.sdf(CENTRE[None]), [-0.5], atol=1e-6)
 
 
+def test_load_glb_is_y_up(tmp_path):
+    """A glTF is y up (the spec): load_scene turns it to our z up, (x, y, z) -> (x, -z, y),
+    through every node transform; a .ply is taken as z up, as stored."""
+    from stages.assemble import scene_glb
+
+    # a user's own glb, vertices written y up (the box's z-up centre (1, 2, 0.5) is (1, 0.5, -2))
+    m = box_mesh()
+    m.vertices = m.vertices @ np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])   # (x, y, z) -> (x, z, -y)
+    user = tmp_path / "user.glb"
+    user.write_bytes(trimesh.Scene(m).export(file_type="glb"))
+    s = load_scene(user)
+    np.testing.assert_allclose(s.bounds, [CENTRE - 0.5, CENTRE + 0.5], atol=1e-6)
+    np.testing.assert_allclose(s.sdf(QUERIES), box_sdf(QUERIES), atol=1e-5)
+    # assemble's scene.glb: z-up world meshes under a root node that turns them y up
+    ours = tmp_path / "scene.glb"
+    ours.write_bytes(scene_glb([("box", box_mesh())]))
+    assert trimesh.load(ours, force="mesh").bounds[1][1] == pytest.approx(CENTRE[2] + 0.5)   # raw: y up
+    np.testing.assert_allclose(load_scene(ours).bounds, [CENTRE - 0.5, CENTRE + 0.5], atol=1e-6)
+    np.testing.assert_allclose(load_scene(ours).sdf(QUERIES), box_sdf(QUERIES), atol=1e-5)
+
+
 def test_load_errors(tmp_path):
     with pytest.raises(InputError, match="not found") as e:
         load_scene(tmp_path / "nope.ply")

@@ -181,9 +181,26 @@ def test_assemble_writes_the_scene(room, tmp_path):
     g = trimesh.load(out / "scene.glb")
     assert set(g.graph.nodes_geometry) == {"obj00", "obj01", "floor"}
     from scenemi.core.scene import load_scene
+    from stages.gltf_export import read_scene_parts
 
     s = load_scene(out / "sdf.npz")
     x, y, sx, sy, sz, _ = F.BOXES[0]
+    # scene.glb is y up (glTF): read raw, the first box stands sz tall along +y, on y = 0, at glTF
+    # z = -(world y); read_scene_parts and load_scene give it back in z up, as scene.ply holds it
+    tf, gname = g.graph["obj00"]
+    Vy = trimesh.transform_points(g.geometry[gname].vertices, tf)
+    assert Vy[:, 1].min() == pytest.approx(0.0, abs=1e-6) and Vy[:, 1].max() == pytest.approx(sz, abs=1e-6)
+    assert Vy[:, 2].mean() == pytest.approx(-y, abs=1e-6) and Vy[:, 0].mean() == pytest.approx(x, abs=1e-6)
+    assert g.graph.transforms.parents["obj00"] == "scenemi_world"
+    parts = {p.name: p for p in read_scene_parts(out / "scene.glb")}
+    assert set(parts) == {"obj00", "obj01", "floor"}
+    np.testing.assert_allclose(parts["obj00"].vertices[:, 2].max(), sz, atol=1e-6)
+    ply = trimesh.load(out / "scene.ply", force="mesh", process=False)
+    V = np.concatenate([parts[n].vertices for n in ("obj00", "obj01", "floor")])
+    np.testing.assert_allclose(V, ply.vertices, atol=1e-6)
+    q = np.array([[x, y, sz / 2], [x, y, sz + 0.3], [0.0, 2.3, 1.0], [0.0, 2.3, -0.1]])
+    np.testing.assert_allclose(load_scene(out / "scene.glb").sdf(q), load_scene(out / "scene.ply").sdf(q), atol=1e-6)
+    assert load_scene(out / "scene.glb").sdf(q[:1])[0] < -0.15
     assert s.sdf([[x, y, sz / 2]])[0] < -0.15          # inside the first box
     assert s.sdf([[0.0, 2.3, 1.0]])[0] > 0.3           # where the person stands: free
     assert s.sdf([[0.0, 2.3, -0.1]])[0] < 0            # under the floor

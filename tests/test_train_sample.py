@@ -295,6 +295,6 @@ def test_cli_train_and_sample(tmp_path):
     assert (tmp_path / "out.npz").is_file()
     a = p.parse_args(["sample", "--keyframes", str(tmp_path / "walk.npz"), "--model", str(tmp_path / "run" / "model.safetensors"),
                       "--out", str(tmp_path / "bad.npz"), "--keys", "3"])
-    with pytest.raises(InputError, match="at least two key frames"):
+    with pytest.raises(InputError, match="walk.npz: holds 1 key pose.*at least two"):
         a.func(a)
     assert not (tmp_path / "bad.npz").exists()

@@ -32,7 +32,7 @@ def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
 
     cmd = [sys.executable, "-m", "snakemake", "-s", str(REPO / "workflows" / "Snakefile"), "--cores", "2",
            "--keep-going", "--directory", str(tmp_path),
-           "--config", f"videos={videos}", f"results={tmp_path / 'results'}"]
+           "--config", f"videos={videos}", f"results={tmp_path / 'results'}", "refine_steps=10"]
     p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600,
                        env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
     out = p.stdout + p.stderr
@@ -72,3 +72,13 @@ def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
     for name in ("depth_png", "scene_glb", "scene_preview"):
         assert getattr(lay, name)(v).is_file(), name
     assert not lay.detect_json("empty_room").exists()   # no person, no floor seeds: stopped at hmr
+    # ... and on to the key poses, SceneMI in the (floor-only) scene and the evaluation
+    for name in ("keyframes", "keyframes_plot", "motion_refined", "motion_refined_bvh", "refine_overlay",
+                 "refine_render", "metrics_json", "metrics_plot", "viewer_html", "hsi_glb"):
+        assert getattr(lay, name)(v).is_file(), name
+    refined = load_motion(lay.motion_refined(v))
+    assert len(refined) == len(m) and refined.meta["steps"] == 10 and refined.meta["scene"] == "given"
+    ev = json.loads(lay.metrics_json(v).read_text())
+    assert ev["refined"]["jerk"] < ev["raw"]["jerk"] and "DDIM" in ev["sampler"]
+    assert ev["refined"]["key_dist_median_m"] < 0.10
+    assert "SceneMI:" in lay.log("refine", v).read_text()

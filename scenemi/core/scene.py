@@ -27,6 +27,8 @@ __all__ = ["Scene", "load_scene", "MESH_EXTENSIONS", "QUERY_CHUNK"]
 
 # mesh formats read through trimesh
 MESH_EXTENSIONS = (".ply", ".obj", ".glb", ".gltf", ".off", ".stl")
+# of those, the y-up ones (glTF's convention): load_scene turns them to our z up
+GLTF_EXTENSIONS = (".glb", ".gltf")
 # points per backend call; bounds the temporary memory of a query (about 100 bytes a point)
 QUERY_CHUNK = 1_000_000
 
@@ -277,6 +279,9 @@ class Scene:
 
 # --------------------------------------------------------------------- loading
 def _load_mesh(path: Path) -> Scene:
+    """A mesh file as a mesh scene, world frame (z up). A ``.glb``/``.gltf`` is y up, as glTF
+    requires (our scene.glb among them): its parts, each through its node transforms, are turned
+    to z up, (x, y, z) -> (x, -z, y). Other formats (our scene.ply) are taken as z up as stored."""
     import trimesh
 
     try:
@@ -289,6 +294,10 @@ def _load_mesh(path: Path) -> Scene:
     faces = getattr(m, "faces", None)
     if m is None or faces is None or len(faces) == 0:
         raise InputError(path, "mesh has no faces (a point cloud? build it with Scene.from_points)")
+    if path.suffix.lower() in GLTF_EXTENSIONS:
+        from scenemi.core.retarget import Y_UP_TO_Z_UP
+
+        m = (np.asarray(m.vertices, np.float64) @ Y_UP_TO_Z_UP.T, np.asarray(faces))
     try:
         s = Scene.from_mesh(m)
     except InputError as e:
@@ -350,7 +359,10 @@ def load_scene(path: str | os.PathLike) -> Scene:
     """Load a scene by extension.
 
     * ``.ply .obj .glb .gltf .off .stl``: a mesh through trimesh (multi-part files are
-      concatenated into one mesh); see :meth:`Scene.from_mesh` about the sign.
+      concatenated into one mesh, each part through its node transforms); see
+      :meth:`Scene.from_mesh` about the sign. A ``.glb``/``.gltf`` is y up by the glTF spec and is
+      turned to our z up, (x, y, z) -> (x, -z, y), so stages.assemble's scene.glb (or a user's
+      own glTF room) loads upright; the other formats are taken as z-up world as stored.
     * ``.npz``: our SDF grid format, keys ``sdf`` (X, Y, Z), ``min`` (3,), ``max`` (3,).
     * ``.json``: a PROX ``sdf/<Scene>.json`` ``{"min", "max", "dim"}`` with ``<Scene>_sdf.npy``
       beside it.

@@ -30,6 +30,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from scenemi.core.baselines import gaussian_smooth  # noqa: F401  (re-exported: the seams use it)
+
 from scenemi.core import rotations as rot
 from scenemi.model.footlock import _smoothstep  # 3x^2 - 2x^3 on [0, 1]
 
@@ -48,20 +50,6 @@ class SeamConfig:
 
 
 DEFAULT = SeamConfig()
-
-
-def gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian smoothing over axis 0, truncated at 3 sigma; the ends are padded by odd
-    reflection (2 x[0] - x[i]), which keeps a linear trend through the ends unchanged."""
-    x = np.asarray(x, np.float64)
-    T = len(x)
-    h = min(int(math.ceil(3.0 * sigma)), T - 1)
-    if sigma <= 0 or h < 1:
-        return x.copy()
-    k = np.exp(-0.5 * (np.arange(-h, h + 1) / sigma) ** 2)
-    k /= k.sum()
-    pad = np.concatenate([2.0 * x[:1] - x[1:h + 1][::-1], x, 2.0 * x[-1:] - x[-h - 1:-1][::-1]])
-    return sum(k[i] * pad[i:i + T] for i in range(2 * h + 1))
 
 
 def _bumps(length: int, centres: np.ndarray, half_widths: np.ndarray) -> np.ndarray:

@@ -16,7 +16,8 @@ rule depth:
     params:
         cfg=stage_config("depth_backend", "depth_model", "depth_person_probe"),
     resources:
-        gpu=lambda wc: int(config["depth_backend"] == "onnx"),
+        # a GPU only for the GPU backend; nothing at all otherwise (sbatch gets no --gpus=0)
+        **({"gpu": 1} if config["depth_backend"] == "onnx" else {}),
     log:
         log_path("depth"),
     benchmark:

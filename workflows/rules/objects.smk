@@ -20,7 +20,8 @@ rule objects:
         cfg=stage_config("furniture", "objects_backend", "objects_external_command", "objects_external_timeout_s",
                          "objects_support"),
     resources:
-        gpu=lambda wc: int(config["objects_backend"] == "external"),
+        # a GPU only for the GPU backend; nothing at all otherwise (sbatch gets no --gpus=0)
+        **({"gpu": 1} if config["objects_backend"] == "external" else {}),
     log:
         log_path("objects"),
     benchmark:

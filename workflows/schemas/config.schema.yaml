@@ -169,6 +169,75 @@ properties:
     maximum: 0.5
     default: 0.05
     description: Spacing (metres) of the assembled scene's signed-distance grid (scene/sdf.npz).
+  keyframe_every:
+    type: integer
+    minimum: 1
+    maximum: 120
+    default: 15
+    description: Frames between SceneMI's key poses taken from the raw motion (paper 15); the first and last confident frames are always keys.
+  keyframe_min_visibility:
+    type: number
+    minimum: 0
+    maximum: 1
+    default: 0.5
+    description: A frame gives a key only when its joints' mean landmark visibility reaches this.
+  keyframe_max_reproj_factor:
+    type: number
+    exclusiveMinimum: 0
+    default: 3.0
+    description: A frame gives a key only when its reprojection error is at most this many times the clip's median.
+  keyframe_prefilter_median:
+    type: integer
+    minimum: 1
+    maximum: 31
+    default: 5
+    description: Robust pre-filter of the key poses, a running median over this many frames (1 turns it off).
+  keyframe_prefilter_sigma:
+    type: number
+    minimum: 0
+    maximum: 15
+    default: 2.0
+    description: Robust pre-filter of the key poses, then a Gaussian of this many frames (0 turns it off).
+  refine_steps:
+    type: integer
+    minimum: 1
+    maximum: 1000
+    default: 100
+    description: SceneMI sampling steps (respaced DDIM below the model's 1000; 1000 is the full sampler).
+  refine_guidance:
+    type: number
+    minimum: 0
+    default: 2.5
+    description: Classifier-free guidance weight of the scene (paper 2.5).
+  refine_t_star:
+    type: [integer, "null"]
+    minimum: 0
+    maximum: 999
+    default: 20
+    description: Noise-aware sampling, keys imputed only while t > T* (paper 20); null takes the model's.
+  refine_overlap:
+    type: integer
+    minimum: 0
+    maximum: 120
+    default: 60
+    description: Frames each autoregressive 121-frame window reuses from the previous one (paper 60).
+  refine_use_scene:
+    type: boolean
+    default: true
+    description: Give SceneMI the reconstructed scene (false runs the model without scene).
+  refine_checkpoint:
+    type: [string, "null"]
+    default: null
+    description: A SceneMI checkpoint (.safetensors or .pt); null takes $SCENEMI_CHECKPOINT, else the shipped one.
+  refine_device:
+    type: [string, "null"]
+    default: null
+    description: torch device for refine (cpu, cuda, cuda:1); null takes a GPU when present, else the CPU.
+  refine_seed:
+    type: integer
+    minimum: 0
+    default: 0
+    description: Seed of SceneMI's sampling noise (same inputs and seed give the same motion).
   objects_backend:
     enum: [catalogue, extrude, external]
     default: catalogue

@@ -1,4 +1,5 @@
-"""File formats: mocap (``bvh``, ``asf_amc``) and atomic writes (``atomic``)."""
+"""File formats: mocap (``bvh``, ``asf_amc``; ``joint_names`` maps their skeletons to SMPL-22) and
+atomic writes (``atomic``)."""
 from __future__ import annotations
 
 import hashlib

@@ -1,0 +1,113 @@
+"""Refinement of imperfect motion (paper Sec. 4.3, "motion clean-up" and the video application):
+key poses taken every few frames from a noisy motion are re-generated into a clean, scene-aware
+motion by the noisy-keyframe sampler of :func:`scenemi.inbetween`.
+
+1. :func:`select_keys`: keys every ``every`` frames (paper: 15) on the frames that may give one;
+   the first and last such frames always; a planned key on an unusable frame moves to the
+   nearest usable one within half an interval, or is dropped.
+2. :func:`key_poses`: a robust pre-filter (:func:`scenemi.core.baselines.smooth`) before the keys
+   are taken, because captured keys carry far more noise than the 1 cm / 1 deg of the noise-aware
+   training; it records the motion's jitter and the keys' estimated remaining noise.
+3. :func:`refine`: both, then :func:`scenemi.inbetween` with T* = 20 and guidance 2.5 in windows of
+   121 frames that reuse the last 60 (any length; memory per window does not grow with length).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from scenemi.core.baselines import smooth, white_noise_gain
+from scenemi.core.motion import Motion
+from scenemi.errors import InputError
+
+DEFAULT_EVERY = 15
+DEFAULT_MEDIAN = 5
+DEFAULT_SIGMA = 2.0
+
+
+def select_keys(confident: np.ndarray, every: int) -> tuple[np.ndarray, list, list]:
+    """Key frames every ``every`` frames on the confident frames; first and last always.
+
+    Returns (keys, moved [(planned, chosen)], dropped [planned])."""
+    if every < 1:
+        raise InputError(None, f"keyframe_every must be >= 1, got {every}")
+    ok = np.flatnonzero(confident)
+    if ok.size < 2:
+        raise InputError(None, f"fewer than two confident frames ({ok.size}) to take key poses from")
+    first, last = int(ok[0]), int(ok[-1])
+    T = len(confident)
+    planned = list(range(0, T, every))
+    if planned[-1] != T - 1:
+        planned.append(T - 1)
+    keys, moved, dropped = [first], [], []
+    if first != 0:
+        moved.append((0, first))
+    half = every // 2
+    for i, p in enumerate(planned[1:-1], start=1):
+        lo, hi = max(keys[-1] + 1, p - half), min(planned[i + 1] - 1, p + half, last - 1)
+        if p <= keys[-1]:
+            continue  # the first confident frame already lies past this planned key
+        cand = ok[(ok >= lo) & (ok <= hi)]
+        if cand.size == 0:
+            dropped.append(p)
+            continue
+        c = int(cand[np.argmin(np.abs(cand - p))])
+        if c != p:
+            moved.append((p, c))
+        keys.append(c)
+    if last != keys[-1]:
+        keys.append(last)
+    if last != T - 1:
+        moved.append((T - 1, last))
+    return np.asarray(keys), moved, dropped
+
+
+def key_poses(motion: Motion, every: int = DEFAULT_EVERY, usable: np.ndarray | None = None,
+              median: int = DEFAULT_MEDIAN, sigma: float = DEFAULT_SIGMA) -> tuple[Motion, dict]:
+    """The pre-filtered motion with ``valid`` marking the chosen key frames, and a record
+    (``key_frames``, ``moved``, ``dropped``, ``noise``, ``prefilter``).
+
+    ``usable`` (T,) bool: frames that may give a key (default: the motion's ``valid`` frames).
+    Only usable frames feed the pre-filter (the others are filled from their neighbours)."""
+    usable = np.asarray(motion.valid if usable is None else usable, bool)
+    if usable.shape != (len(motion),):
+        raise InputError(None, f"usable must be ({len(motion)},) bool, got shape {usable.shape}")
+    keys, moved, dropped = select_keys(usable, int(every))
+    src = Motion(motion.local_rotmats, motion.transl, motion.skeleton, motion.fps, usable, motion.meta)
+    filtered = smooth(src, sigma=float(sigma), median=int(median))
+    jitter = np.linalg.norm(motion.joints - filtered.joints, axis=-1).mean(axis=1)[usable]
+    rms = float(np.sqrt((jitter ** 2).mean()))
+    gain = white_noise_gain(float(sigma), int(median))
+    noise = {"jitter_median_m": float(np.median(jitter)), "jitter_rms_m": rms, "filter_white_noise_gain": gain,
+             "key_noise_estimate_m": rms * gain,
+             "note": "jitter: mean joint distance of the motion from its pre-filtered self; the keys' remaining "
+                     "noise assumes that jitter is white noise, shrunk by the filter's measured gain"}
+    mask = np.zeros(len(motion), bool)
+    mask[keys] = True
+    record = {"key_frames": keys.tolist(), "every": int(every), "moved": [list(m) for m in moved],
+              "dropped": dropped, "usable_frames": int(usable.sum()), "noise": noise,
+              "prefilter": {"median_frames": int(median), "sigma_frames": float(sigma)}}
+    meta = {k: v for k, v in motion.meta.items() if k not in ("producer",)}
+    return Motion(filtered.local_rotmats, filtered.transl, motion.skeleton, motion.fps, mask, meta), record
+
+
+def refine(motion: Motion, scene=None, *, every: int = DEFAULT_EVERY, usable: np.ndarray | None = None,
+           median: int = DEFAULT_MEDIAN, sigma: float = DEFAULT_SIGMA, model=None, steps: int = 100,
+           guidance: float = 2.5, t_star: int | None = 20, overlap: int = 60, device=None, seed: int = 0,
+           progress: bool = False) -> Motion:
+    """Clean up ``motion`` (any length) in ``scene`` (a Scene, a scene file or None): key poses every
+    ``every`` frames, pre-filtered (:func:`key_poses`), re-generated by :func:`scenemi.inbetween`.
+    The result's meta holds the key record under ``keys``; frames before the first and after the
+    last key are model extrapolations and are marked not ``valid``."""
+    from scenemi.model.sampler import inbetween
+
+    keys_motion, record = key_poses(motion, every, usable, median, sigma)
+    k = np.asarray(record["key_frames"])
+    out = inbetween(keys_motion, k, scene=scene, model=model, length=len(motion), steps=steps, guidance=guidance,
+                    t_star=t_star, overlap=overlap, device=device, seed=seed, progress=progress,
+                    skeleton=motion.skeleton)
+    valid = np.zeros(len(motion), bool)
+    valid[k[0]:k[-1] + 1] = True
+    out.valid = valid & np.asarray(motion.valid, bool) | (valid & np.isin(np.arange(len(motion)), k))
+    out.meta["keys"] = record
+    out.meta["producer"] = "scenemi.refine"
+    return out

@@ -1,0 +1,164 @@
+"""Key-pose selection and pre-filter, the keyframes / refine / evaluate stages, and the two file
+commands (`scenemi refine`, `scenemi inbetween`) on small fixtures with the shipped model."""
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from pipeline.cli import main
+from scenemi.core import rotations as rot
+from scenemi.core.motion import Motion, load_motion, save_motion
+from scenemi.core.retarget import export_motion, import_motion
+from scenemi.errors import InputError
+from scenemi.model.refine import key_poses, select_keys
+
+MOCAP = Path(__file__).parent / "fixtures" / "mocap"
+
+
+def walk(n=None) -> Motion:
+    m = import_motion(MOCAP / "bandai_walk_normal_125.bvh")
+    return m if n is None else Motion(m.local_rotmats[:n], m.transl[:n], m.skeleton, m.fps)
+
+
+def jittered(m: Motion, cm=2.0, deg=3.0, seed=0) -> Motion:
+    rng = np.random.default_rng(seed)
+    L = m.local_rotmats @ rot.axis_angle_to_matrix(rng.normal(scale=np.deg2rad(deg), size=m.local_rotmats.shape[:2] + (3,)))
+    return Motion(L, m.transl + rng.normal(scale=cm / 100, size=m.transl.shape), m.skeleton, m.fps)
+
+
+def test_select_keys_every_15_with_first_last_moved_and_dropped():
+    ok = np.ones(100, bool)
+    keys, moved, dropped = select_keys(ok, 15)
+    assert keys.tolist() == [0, 15, 30, 45, 60, 75, 90, 99] and moved == [] and dropped == []
+    ok[[0, 1, 30, 31]] = False          # first frame and a planned key unusable: moved
+    ok[52:69] = False                   # no usable frame within 7 of 60: dropped
+    ok[97:] = False                     # the last usable frame is 96
+    keys, moved, dropped = select_keys(ok, 15)
+    assert keys[0] == 2 and keys[-1] == 96 and 60 not in keys and dropped == [60]
+    assert (30, 29) in moved and (0, 2) in moved and (99, 96) in moved
+    assert np.all(np.diff(keys) > 0) and ok[keys].all()
+    with pytest.raises(InputError, match="fewer than two"):
+        select_keys(np.eye(1, 50, 7, dtype=bool)[0], 15)
+
+
+def test_prefilter_brings_jittered_keys_closer_to_the_truth_and_estimates_their_noise():
+    truth = walk()
+    noisy = jittered(truth)
+    keys_motion, rec = key_poses(noisy, 15)
+    k = np.asarray(rec["key_frames"])
+    assert keys_motion.valid.sum() == len(k) and keys_motion.valid[k].all()
+    # over every frame the keys could come from (a handful of keys alone is a noisy statistic)
+    err_raw = np.linalg.norm(noisy.joints - truth.joints, axis=-1).mean()
+    err_key = np.linalg.norm(keys_motion.joints - truth.joints, axis=-1).mean()
+    assert err_key < 0.6 * err_raw, (err_key, err_raw)
+    est = rec["noise"]["key_noise_estimate_m"]
+    assert 0.3 * err_key < est < 3.0 * err_key, (est, err_key)   # the right order of magnitude
+
+
+def _landmarks(path, T, vis=None, err=None):
+    np.savez(path, joints_visibility=np.ones((T, 22)) if vis is None else vis,
+             reproj_err_px=np.full(T, 5.0) if err is None else err)
+
+
+def test_keyframes_stage_moves_keys_off_unconfident_frames_and_writes_a_motion_file(tmp_path):
+    from stages import keyframes
+
+    m = jittered(walk(), seed=1)
+    raw = tmp_path / "motion_raw.npz"
+    save_motion(raw, m)
+    T = len(m)
+    vis = np.ones((T, 22))
+    vis[14:17] = 0.1                       # occluded around planned key 15
+    err = np.full(T, 5.0)
+    err[45] = 80.0                         # a bad fit on planned key 45
+    _landmarks(tmp_path / "lm.npz", T, vis, err)
+    rec = keyframes.run(raw, tmp_path / "lm.npz", tmp_path / "kf.npz", tmp_path / "kf.png", {"keyframe_every": 15})
+    assert 15 not in rec["key_frames"] and 45 not in rec["key_frames"]
+    assert [15, 13] in rec["moved"] and [45, 44] in rec["moved"] or [45, 46] in rec["moved"]
+    assert rec["not_confident"]["low_visibility"] == 3 and rec["not_confident"]["high_reprojection_error"] == 1
+    kf = load_motion(tmp_path / "kf.npz")
+    assert len(kf) == T and np.flatnonzero(kf.valid).tolist() == rec["key_frames"]
+    assert (tmp_path / "kf.png").stat().st_size > 10_000
+    # every frame unconfident but one: a clear error naming the file, and nothing written
+    _landmarks(tmp_path / "lm2.npz", T, np.r_[np.ones((1, 22)), np.zeros((T - 1, 22))])
+    with pytest.raises(InputError, match="motion_raw.npz.*fewer than two confident frames"):
+        keyframes.run(raw, tmp_path / "lm2.npz", tmp_path / "kf2.npz", tmp_path / "kf2.png")
+    assert not (tmp_path / "kf2.npz").exists()
+
+
+def _box_scene(path):
+    trimesh.creation.box(extents=(0.6, 0.6, 0.8), transform=trimesh.transformations.translation_matrix(
+        [3.0, 3.0, 0.4])).export(path)
+    return path
+
+
+def test_refine_command_cleans_a_jittered_motion_in_a_scene(tmp_path, capsys):
+    truth = walk(90)
+    noisy = jittered(truth, cm=1.5, deg=2.0, seed=2)
+    src = tmp_path / "noisy.npz"
+    save_motion(src, noisy)
+    scene = _box_scene(tmp_path / "box.ply")
+    assert main(["refine", "--motion", str(src), "--scene", str(scene), "--steps", "10", "--no-progress"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    res = load_motion(out["output"])
+    assert out["output"].endswith("noisy_refined.npz") and len(res) == 90 and out["keys"] == 7
+    from scenemi.core.metrics import jerk
+
+    assert jerk(res.joints, 30) < 0.5 * jerk(noisy.joints, 30)
+    d = np.linalg.norm(res.joints - truth.joints, axis=-1).mean()
+    assert d < 0.15, d     # near the true motion, not somewhere else
+    # an unreadable scene is a clear error naming it
+    bad = tmp_path / "broken.ply"
+    bad.write_text("ply\nthis is not a mesh\n")
+    assert main(["refine", "--motion", str(src), "--scene", str(bad), "--steps", "2"]) == 2
+    assert "broken.ply" in capsys.readouterr().err
+
+
+def test_inbetween_command_from_key_poses_spaced_apart(tmp_path, capsys):
+    m = walk()
+    keys = Motion(m.local_rotmats[[0, 30, 60]], m.transl[[0, 30, 60]], m.skeleton, m.fps)
+    kfile = tmp_path / "keys.bvh"
+    export_motion(kfile, keys)
+    assert main(["inbetween", "--keyframes", str(kfile), "--spacing", "30", "--steps", "10", "--no-progress",
+                 "--out", str(tmp_path / "full.npz")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    res = load_motion(tmp_path / "full.npz")
+    assert len(res) == 61 and out["keys"] == 3
+    ref = import_motion(kfile)
+    assert np.linalg.norm(res.joints[[0, 30, 60]] - ref.joints, axis=-1).mean() < 0.05
+    # one pose is not enough: the error names the file
+    one = tmp_path / "one.bvh"
+    export_motion(one, Motion(m.local_rotmats[:1], m.transl[:1], m.skeleton, m.fps))
+    assert main(["inbetween", "--keyframes", str(one), "--spacing", "30"]) == 2
+    err = capsys.readouterr().err
+    assert "one.bvh" in err and "at least two" in err
+
+
+def test_evaluate_stage_compares_raw_smoothed_and_refined(tmp_path):
+    from stages import evaluate
+
+    truth = walk(60)
+    raw = jittered(truth, seed=3)
+    save_motion(tmp_path / "raw.npz", raw)
+    save_motion(tmp_path / "refined.npz", truth)       # a perfect "refinement"
+    mask = np.zeros(60, bool)
+    mask[::15] = True
+    mask[-1] = True
+    save_motion(tmp_path / "kf.npz", Motion(raw.local_rotmats, raw.transl, raw.skeleton, 30.0, mask))
+    scene = _box_scene(tmp_path / "box.ply")
+    rec = evaluate.run(tmp_path / "raw.npz", tmp_path / "refined.npz", tmp_path / "kf.npz", scene,
+                       tmp_path / "metrics.json", tmp_path / "metrics.png")
+    assert json.loads((tmp_path / "metrics.json").read_text())["refined"] == rec["refined"]
+    assert set(rec) >= {"raw", "smoothed", "refined", "change_refined_vs_raw_pct"}
+    assert max(rec["refined"]["jerk"], rec["smoothed"]["jerk"]) < 0.5 * rec["raw"]["jerk"]
+    assert rec["change_refined_vs_raw_pct"]["jerk"] < -50
+    assert rec["smoothed"]["raw_dist_mean_m"] < rec["refined"]["raw_dist_mean_m"]  # smoothing stays near the raw
+    assert 0.01 < rec["refined"]["key_dist_median_m"] < 0.08     # the raw keys' jitter
+    assert rec["refined"]["collision_frame_ratio"] == 0.0        # the box is far from the walk
+    assert (tmp_path / "metrics.png").stat().st_size > 20_000
+    short = tmp_path / "short.npz"
+    save_motion(short, Motion(truth.local_rotmats[:30], truth.transl[:30], truth.skeleton, 30.0))
+    with pytest.raises(InputError, match="short.npz.*one timeline"):
+        evaluate.run(tmp_path / "raw.npz", short, tmp_path / "kf.npz", scene, tmp_path / "m2.json", tmp_path / "m2.png")
