@@ -10,7 +10,7 @@ per process). Prints one JSON object: frames per second of each stage (hmr: the 
 and the whole stage with PnP, IK and the overlay video), valid fraction, body height, median
 reprojection error, the machine's load.
 
-Target (README): hmr >= 20 frames/s at 720p on the 2-core development machine.
+Target (docs/speed.md): hmr >= 20 frames/s at 720p on the 2-core development machine.
 """
 from __future__ import annotations
 

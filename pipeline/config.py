@@ -257,5 +257,5 @@ def check_subject_heights(cfg: Mapping, videos) -> None:
 
 
 def describe() -> dict[str, str]:
-    """``{key: description}`` from the schema (for --help texts and the README)."""
+    """``{key: description}`` from the schema (for --help texts and docs/workflow.md)."""
     return {k: " ".join(v.get("description", "").split()) for k, v in schema()["properties"].items()}

@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Synthetic rooms around real mocap clips: PNGs for the README and the room statistics.
+"""Synthetic rooms around real mocap clips: PNGs for docs/training.md and the room statistics.
 
     .venv/bin/python scripts/render_rooms.py FURNITURE_DIR [MOCAP_FILES...] --out docs/rooms/
 

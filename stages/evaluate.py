@@ -143,7 +143,7 @@ def run(motion_raw, motion_refined, keyframes_npz, scene_sdf, out_json, out_png,
            "scene": os.fspath(scene_sdf) if scene is not None else None,
            "smoothing_baseline": {"median_frames": int(cfg["keyframe_prefilter_median"]),
                                   "sigma_frames": float(cfg["keyframe_prefilter_sigma"])},
-           "definitions": "README 'Metrics' (scenemi.core.metrics); key_dist_*: joint distance to the raw "
+           "definitions": "docs/motion-core.md, metrics (scenemi.core.metrics); key_dist_*: joint distance to the raw "
                           "motion at the key frames; raw_dist_mean_m: over all frames"}
     write_json(out_json, rec)
     r, f = metrics["raw"], metrics["refined"]

@@ -6,7 +6,7 @@ Output folder (published atomically, see below)::
     out_dir/video.json                   the record (see pipeline.formats)
     out_dir/preview.jpg                  a 4x2 contact sheet of evenly spaced frames with their times
 
-Frame-rate rule (README "Conventions"), with ``target = cfg["fps"]`` (30 by default) and a
+Frame-rate rule (docs/workflow.md, "frames"), with ``target = cfg["fps"]`` (30 by default) and a
 tolerance of 1% (``RATE_TOLERANCE``):
 
 - ``downsample``: the source is faster than the target (60, 59.94, 120 fps...). For each output

@@ -82,3 +82,9 @@ def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
     assert ev["refined"]["jerk"] < ev["raw"]["jerk"] and "DDIM" in ev["sampler"]
     assert ev["refined"]["key_dist_median_m"] < 0.10
     assert "SceneMI:" in lay.log("refine", v).read_text()
+    # the browsable report, with each stage's pictures
+    rep = subprocess.run(cmd + ["--report", str(tmp_path / "report.html")], cwd=REPO, capture_output=True, text=True,
+                         timeout=300, env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
+    assert rep.returncode == 0, rep.stdout + rep.stderr
+    html = (tmp_path / "report.html").read_text(errors="replace")
+    assert all(c in html for c in ("keyframes", "refine", "evaluate"))

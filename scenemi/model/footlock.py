@@ -27,7 +27,7 @@ stance). This pass removes the slide and touches the legs only:
    is pulled back to 99.9% of it.
 
 The root, the upper body and the vertical motion are unchanged. All frames of a foot are solved
-in one batch. :data:`DEFAULT` holds the thresholds measured on held-out mocap (README).
+in one batch. :data:`DEFAULT` holds the thresholds measured on held-out mocap (docs/evaluation.md).
 """
 from __future__ import annotations
 

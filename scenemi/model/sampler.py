@@ -66,7 +66,7 @@ log = logging.getLogger("scenemi")
 
 DEFAULT_OVERLAP = 60          # v: frames each window inherits from the previous result
 #: Mean distance (m) of the result's joints from its key poses, at the key frames, above which
-#: ``inbetween`` warns that the motion is unlike what the model learnt. Measured (README,
+#: ``inbetween`` warns that the motion is unlike what the model learnt. Measured (docs/model.md, sets of
 #: "Source-held-out evaluation", 100 steps): 0.3-1.4 cm on the test clips of the training
 #: sources, clean or noisy keys; 1.9-4.3 cm where it is worse than interpolating the keys (HDM05's
 #: test actors, CMU), except with clean keys 60 frames apart (1.1 cm there).

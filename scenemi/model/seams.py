@@ -3,7 +3,7 @@
 The network's frames next to an imputed key do not quite meet it: the key frame stands a few
 millimetres out of its neighbours, and so does the last frame a window inherits from the one
 before. Jerk is a third difference, so that one frame makes the jerk over the spans that hold a
-key about four times real motion's (the README shows it per distance to the key); with keys every
+key about four times real motion's (docs/evaluation.md shows it per distance to the key); with keys every
 15 frames it is most of why the raw jerk is 50-57% above real motion's. This pass smooths only
 there, in four steps:
 
