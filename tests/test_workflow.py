@@ -154,3 +154,19 @@ def test_workflow_stature_config_is_checked_against_the_videos(tmp_path):
     extra.write_text("subject_height_m: {a: 1.7}\n")
     p = snakemake(tmp_path, "-n", "--configfile", str(extra))
     assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_the_whole_dag_dry_runs_for_a_folder_of_two_videos(tmp_path):
+    videos = tmp_path / "videos"
+    videos.mkdir()
+    make_video(videos / "one.avi", 30, 6)
+    make_video(videos / "two.avi", 30, 6)
+    p = snakemake(tmp_path, "-n")
+    out = p.stdout + p.stderr
+    assert p.returncode == 0, out
+    # every stage of the DAG, once per video (the job-count table of the dry run)
+    for rule in ("frames", "segment", "intrinsics", "hmr", "calibrate", "raw_motion", "detect", "depth", "objects",
+                 "assemble", "keyframes", "refine", "evaluate"):
+        jobs = [ln for ln in out.splitlines() if ln.strip().startswith(rule + " ") or ln.strip() == rule]
+        assert any(ln.split()[-1] == "2" for ln in jobs if len(ln.split()) == 2), (rule, out)
+    assert "checkpoint" in out

@@ -13,7 +13,7 @@ rule assemble:
         scene_json=LAYOUT.pattern("scene_json"),
         scene_sdf=LAYOUT.pattern("scene_sdf"),
         scene_glb=LAYOUT.pattern("scene_glb"),
-        scene_preview=LAYOUT.pattern("scene_preview"),
+        scene_preview=report(LAYOUT.pattern("scene_preview"), category="scene"),
     params:
         cfg=stage_config("scene_sdf_step"),
     log:

@@ -36,8 +36,8 @@ rule calibrate:
         intrinsics_json=LAYOUT.pattern("intrinsics_json"),
     output:
         camera_json=LAYOUT.pattern("camera_json"),
-        floor_plot=LAYOUT.pattern("floor_plot"),
-        motion_plot=LAYOUT.pattern("camera_motion_plot"),
+        floor_plot=report(LAYOUT.pattern("floor_plot"), category="camera"),
+        motion_plot=report(LAYOUT.pattern("camera_motion_plot"), category="camera"),
     params:
         cfg=stage_config("static_camera"),
     log:

@@ -12,7 +12,7 @@ rule depth:
         segment_json=LAYOUT.pattern("segment_json"),
     output:
         depth_npz=LAYOUT.pattern("depth_npz"),
-        depth_png=LAYOUT.pattern("depth_png"),
+        depth_png=report(LAYOUT.pattern("depth_png"), category="depth"),
     params:
         cfg=stage_config("depth_backend", "depth_model", "depth_person_probe"),
     resources:
