@@ -16,6 +16,8 @@ each clip with the truth on the refined motion's frames:
   (m/s^3) and ``foot_skating``; the truth's jerk and skating beside them, and
   ``jerk_vs_truth`` = jerk / the truth's.
 * ``collision_frame_ratio`` of raw and refined against the reconstructed scene (eval/metrics.json).
+* ``keys``: W-MPJPE100 on the key frames alone of the raw poses there and of the pre-filtered key
+  poses SceneMI got (``keyframes/keyframes.npz``): what the keyframes stage's pre-filter buys.
 
 Prints a Markdown table and writes JSON (``--json``).
 """
@@ -91,6 +93,13 @@ def evaluate_clip(clip: str, results: Path, truth: Path) -> dict:
         jk = M.jerk(m.joints, raw.fps, valid=v)
         row[name] = {"w_mpjpe100_m": w["w_mpjpe100"], "wa_mpjpe100_m": w["wa_mpjpe100"], "jerk": jk,
                      "jerk_vs_truth": jk / row["truth"]["jerk"], "foot_skating": M.foot_skating(m.joints, raw.fps, valid=v)}
+    # the key poses SceneMI got: the raw frames at the keys against their pre-filtered version
+    if lay.keyframes(clip).is_file():
+        keys = load_motion(lay.keyframes(clip))
+        kv = v & np.asarray(keys.valid, bool)
+        if kv.sum() >= 2:
+            row["keys"] = {name: M.compute_world_metrics(m.joints, G, raw.fps, valid=kv)["w_mpjpe100"]
+                           for name, m in (("raw", raw), ("prefiltered", keys))}
     ev = lay.metrics_json(clip)
     if ev.is_file():
         rec = json.loads(ev.read_text())
@@ -107,8 +116,8 @@ def _f(x, fmt="{:.3f}"):
 def markdown(rows: list[dict]) -> str:
     head = ("| clip | camera | W-MPJPE100 raw / smoothed / refined (m) | WA-MPJPE100 raw / smoothed / refined (m) "
             "| jerk raw / smoothed / refined (truth) | foot skating raw / smoothed / refined (truth) "
-            "| collision raw / refined |")
-    lines = [head, "|" + "---|" * 7]
+            "| collision raw / refined | key poses raw / pre-filtered (W-MPJPE100, m) |")
+    lines = [head, "|" + "---|" * 8]
     for r in rows:
         if r["status"] != "ok":
             lines.append(f"| {r['clip']} | {r['camera']} | failed: {r.get('error')} | | | | |")
@@ -119,7 +128,8 @@ def markdown(rows: list[dict]) -> str:
             + " | " + " / ".join(_f(x["wa_mpjpe100_m"]) for x in c)
             + " | " + " / ".join(_f(x["jerk"], "{:.0f}") for x in c) + f" ({r['truth']['jerk']:.0f})"
             + " | " + " / ".join(_f(x["foot_skating"], "{:.2f}") for x in c) + f" ({r['truth']['foot_skating']:.2f})"
-            + " | " + " / ".join(_f(r[m].get("collision_frame_ratio"), "{:.2f}") for m in ("raw", "refined")) + " |")
+            + " | " + " / ".join(_f(r[m].get("collision_frame_ratio"), "{:.2f}") for m in ("raw", "refined"))
+            + " | " + " / ".join(_f((r.get("keys") or {}).get(k)) for k in ("raw", "prefiltered")) + " |")
     return "\n".join(lines)
 
 

@@ -9,9 +9,11 @@ defaults (keys every 15 frames, pre-filter, 121-frame windows reusing 60, 100 re
 Each length runs in its own process so that its peak memory (``ru_maxrss``) is its own.
 
 Per length: seconds, windows, peak RSS; the error to the clean clip (mean joint distance) of the
-jittered input, its plain smoothing and the refined motion; and the seam check: the per-frame
+jittered input, its plain smoothing, the slerp interpolation of the pre-filtered keys and the
+refined motion (and the refined motion's error in each half); and the seam check: the per-frame
 jerk (m/s^3, mean over joints) within 5 frames of each window seam against the rest of the motion
-(a visible seam shows as a spike there: the ratio of the seams' 95th percentile to the rest's).
+(a visible seam shows as a spike there: the ratio of the seams' 95th percentile to the rest's),
+beside the same ratio for the clean clip on the same frames (the motion's own fast moves).
 """
 from __future__ import annotations
 
@@ -54,19 +56,30 @@ def one(bvh: Path, frames: int, steps: int) -> dict:
     t0 = time.perf_counter()
     out = refine(noisy, None, steps=steps)
     secs = time.perf_counter() - t0
+    from scenemi.core.baselines import interpolate
+    from scenemi.model.refine import key_poses
+
+    keys, rec = key_poses(noisy)
     err = {name: float(np.linalg.norm(m.joints - clean.joints, axis=-1).mean())
-           for name, m in (("noisy", noisy), ("smoothed", smooth(noisy)), ("refined", out))}
+           for name, m in (("noisy", noisy), ("smoothed", smooth(noisy)),
+                           ("keys_interpolated", interpolate(keys, rec["key_frames"])), ("refined", out))}
+    half = len(clean) // 2
+    err_halves = [float(np.linalg.norm(out.joints[a:b] - clean.joints[a:b], axis=-1).mean())
+                  for a, b in ((0, half), (half, len(clean)))]
     j = jerk_per_span(out.joints, out.fps)
     seams = np.asarray(out.meta["window_seams"], int)
     near = np.zeros(len(j), bool)
     for s in seams:
         near[max(0, s - 5):s + 3] = True                # span t covers frames t..t+3
     ratio = float(np.percentile(j[near], 95) / np.percentile(j[~near], 95)) if seams.size else None
+    jc = jerk_per_span(clean.joints, clean.fps)      # the same frames of the clean clip: its own jerk there
+    ratio_clean = float(np.percentile(jc[near], 95) / np.percentile(jc[~near], 95)) if seams.size else None
     return {"frames": frames, "seconds": round(secs, 1), "windows": out.meta["windows"], "steps": steps,
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
             "error_m": {k: round(v, 4) for k, v in err.items()},
             "seam_jerk_p95": float(np.percentile(j[near], 95)) if seams.size else None,
             "rest_jerk_p95": float(np.percentile(j[~near], 95)), "seam_to_rest_p95": ratio,
+            "clean_seam_to_rest_p95": ratio_clean, "error_halves_m": [round(e, 4) for e in err_halves],
             "clean_jerk_mean": float(jerk_per_span(clean.joints, clean.fps).mean()),
             "refined_jerk_mean": float(j.mean())}
 
@@ -92,7 +105,9 @@ def main(argv=None) -> int:
         r = rows[-1]
         print(f"{n} frames: {r['seconds']} s, {r['windows']} windows, peak RSS {r['peak_rss_mb']} MB; error to the "
               f"clean clip: noisy {r['error_m']['noisy']:.3f}, smoothed {r['error_m']['smoothed']:.3f}, refined "
-              f"{r['error_m']['refined']:.3f} m; jerk p95 near seams / elsewhere = {r['seam_to_rest_p95']}", flush=True)
+              f"{r['error_m']['refined']:.3f} m (keys interpolated {r['error_m']['keys_interpolated']:.3f}; refined, first "
+              f"/ second half {r['error_halves_m']}); jerk p95 near seams / elsewhere: refined "
+              f"{r['seam_to_rest_p95']}, the clean clip {r['clean_seam_to_rest_p95']}", flush=True)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     return 0

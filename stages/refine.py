@@ -58,17 +58,17 @@ def load_scene_or_none(path, use: bool, log: logging.Logger):
 
 def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger) -> Motion:
     """:func:`scenemi.inbetween` on the key poses of ``keys`` (its valid frames), whole timeline."""
-    from scenemi.model.sampler import inbetween
+    from scenemi.model.refine import inbetween_noisy_keys
 
     k = np.flatnonzero(keys.valid)
     if k.size < 2:
         raise InputError(None, f"in-betweening needs at least two key poses, the key file marks {k.size}")
     device = pick_device(cfg["refine_device"])
     t0 = time.perf_counter()
-    out = inbetween(keys, k, scene=scene, model=cfg["refine_checkpoint"], length=len(keys),
-                    steps=int(cfg["refine_steps"]), guidance=float(cfg["refine_guidance"]),
-                    t_star=cfg["refine_t_star"], overlap=int(cfg["refine_overlap"]), device=device,
-                    seed=int(cfg["refine_seed"]), skeleton=keys.skeleton, progress=False)
+    out = inbetween_noisy_keys(keys, k, scene, model=cfg["refine_checkpoint"], length=len(keys),
+                               steps=int(cfg["refine_steps"]), guidance=float(cfg["refine_guidance"]),
+                               t_star=cfg["refine_t_star"], overlap=int(cfg["refine_overlap"]), device=device,
+                               seed=int(cfg["refine_seed"]), skeleton=keys.skeleton, progress=False)
     secs = time.perf_counter() - t0
     valid = np.zeros(len(keys), bool)
     valid[k[0]:k[-1] + 1] = True   # before the first / after the last key the model only extrapolates

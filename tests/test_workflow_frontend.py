@@ -82,6 +82,14 @@ def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
     assert ev["refined"]["jerk"] < ev["raw"]["jerk"] and "DDIM" in ev["sampler"]
     assert ev["refined"]["key_dist_median_m"] < 0.10
     assert "SceneMI:" in lay.log("refine", v).read_text()
+    # the run's summary (what `scenemi run` prints): the sample finished, the empty room failed at hmr
+    from pipeline.run_summary import summarize
+
+    summ = summarize(tmp_path / "results", ["cmu_stand", "empty_room"])
+    assert summ["totals"] == {"videos": 2, "finished": 1, "failed": 1}
+    bad = summ["videos"]["empty_room"]
+    assert bad["status"] == "failed" and bad["stage"] == "hmr" and "no person found" in (bad["error"] or "")
+    assert bad["log"].endswith("logs/hmr/empty_room.log")
     # the browsable report, with each stage's pictures
     rep = subprocess.run(cmd + ["--report", str(tmp_path / "report.html")], cwd=REPO, capture_output=True, text=True,
                          timeout=300, env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
