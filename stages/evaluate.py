@@ -30,7 +30,6 @@ from scenemi.errors import InputError
 
 log = logging.getLogger("stages.evaluate")
 
-EVAL_KEYS = ("keyframe_prefilter_median", "keyframe_prefilter_sigma")
 HEADLINE = ("foot_skating", "jerk", "accel", "collision_frame_ratio", "penetration_max")
 
 

@@ -5,12 +5,13 @@
    ``keyframe_min_visibility``) and the fitted skeleton reprojects well (error at most
    ``keyframe_max_reproj_factor`` times the clip's median). The landmarks file is optional: without
    it only ``valid`` counts.
-2. **Selection.** Keys every ``keyframe_every`` frames (paper: 15), the first and the last
+2. **Selection** (:func:`scenemi.model.refine.select_keys`). Keys every ``keyframe_every`` frames (paper: 15), the first and the last
    confident frame always. A planned key on a frame that is not confident moves to the nearest
    confident frame within half an interval (not past its neighbours); where there is none, it is
    dropped. The stage logs and records both (``moved``, ``dropped``).
 3. **Noise.** Video keys are far noisier than the 1 cm / 1 deg keys of SceneMI's noise-aware
-   training. A robust pre-filter (:func:`scenemi.core.baselines.smooth`: running median of
+   training. A robust pre-filter (:func:`scenemi.model.refine.key_poses`, with
+   :func:`scenemi.core.baselines.smooth`: running median of
    ``keyframe_prefilter_median`` frames, then a Gaussian of ``keyframe_prefilter_sigma`` frames)
    makes each key a local average of the raw poses around it instead of one jittery frame. The
    raw motion's jitter (its joints' distance from the filtered motion) and the filter's
@@ -21,7 +22,6 @@ timeline whose ``valid`` marks the key frames, so ``scenemi inbetween --keyframe
 """
 from __future__ import annotations
 
-import json
 import logging
 import os
 from pathlib import Path
@@ -36,8 +36,6 @@ from scenemi.errors import InputError
 
 log = logging.getLogger("stages.keyframes")
 
-KEY_KEYS = ("keyframe_every", "keyframe_min_visibility", "keyframe_max_reproj_factor",
-            "keyframe_prefilter_median", "keyframe_prefilter_sigma")
 
 
 def frame_confidence(motion: Motion, landmarks: dict | None, min_visibility: float,

@@ -30,8 +30,6 @@ from scenemi.errors import InputError
 
 log = logging.getLogger("stages.refine")
 
-REFINE_KEYS = ("refine_steps", "refine_guidance", "refine_t_star", "refine_overlap", "refine_use_scene",
-               "refine_checkpoint", "refine_device", "refine_seed")
 OVERLAY_MAX_WIDTH = 960   # each half of the side-by-side overlay
 
 

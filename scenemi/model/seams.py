@@ -25,7 +25,6 @@ smooths the whole motion, which also averages the keys' noise out.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
