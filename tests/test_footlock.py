@@ -142,3 +142,24 @@ def test_foot_lock_motion_records_what_it_did(walk):
     # a motion with nothing near the floor is returned unchanged
     high = Motion(walk.local_rotmats, walk.transl + [0.0, 0.0, 0.5], walk.skeleton, walk.fps, None, {})
     assert np.array_equal(F.foot_lock_motion(high).local_rotmats, high.local_rotmats)
+
+
+def test_plants_are_cut_to_the_frames_other_evidence_allows(walk):
+    m = sliding(walk)
+    none = np.zeros((len(m), 2), bool)
+    L, info = F.foot_lock(m.local_rotmats, m.transl, m.skeleton, m.fps, allowed=none)
+    assert np.array_equal(L, m.local_rotmats) and info["planted_fraction"] == [0.0, 0.0]
+    left_only = none.copy()
+    left_only[:, 0] = True
+    L, info = F.foot_lock(m.local_rotmats, m.transl, m.skeleton, m.fps, allowed=left_only)
+    assert info["planted_fraction"][0] > 0.3 and info["planted_fraction"][1] == 0.0
+    assert np.array_equal(L[:, [2, 5, 8, 11]], m.local_rotmats[:, [2, 5, 8, 11]])   # the right leg untouched
+
+
+def test_capture_plants_follow_the_captured_toes(walk):
+    from scenemi.model.refine import capture_plants
+
+    allowed = capture_plants(walk)
+    assert allowed.shape == (len(walk), 2) and 0.3 < allowed.mean() < 0.9      # a walk's stances
+    lifted = Motion(walk.local_rotmats, walk.transl + [0.0, 0.0, 0.3], walk.skeleton, walk.fps, None, {})
+    assert not capture_plants(lifted).any()                                     # feet 30 cm up: no plant

@@ -215,7 +215,7 @@ def two_bone_ik(G: torch.Tensor, J: torch.Tensor, leg: tuple[int, int, int, int]
 
 
 def foot_lock(local_rotmats: np.ndarray, transl: np.ndarray, skeleton: Skeleton, fps: float,
-              exact: np.ndarray | None = None, cfg: FootLockConfig = DEFAULT):
+              exact: np.ndarray | None = None, cfg: FootLockConfig = DEFAULT, allowed: np.ndarray | None = None):
     """Clean up the foot sliding of one motion (world frame, z up, floor z = 0).
 
     Args:
@@ -223,6 +223,8 @@ def foot_lock(local_rotmats: np.ndarray, transl: np.ndarray, skeleton: Skeleton,
             subject's; fps: frame rate.
         exact: (T,) bool, frames whose pose must not change (keys met exactly); a plant on or
             near one passes through the toe position there.
+        allowed: (T, 2) bool (left, right toe), frames where other evidence (a video's own feet)
+            lets a foot be planted at all; a detected plant is cut to them.
     Returns:
         (local_rotmats, info): the corrected rotations and, per foot (left, right), the fraction
         of frames detected as planted, the fraction held (plants not left alone) and the largest
@@ -237,6 +239,11 @@ def foot_lock(local_rotmats: np.ndarray, transl: np.ndarray, skeleton: Skeleton,
     for leg in LEGS:
         h, k, a, f = leg
         planted = detect_plants(Jn[:, f], fps, cfg)
+        if allowed is not None:
+            planted &= np.asarray(allowed, bool)[:, LEGS.index(leg)]
+            for s0, s1 in _runs(planted):      # what is left of a plant must still be one
+                if s1 - s0 < cfg.min_frames:
+                    planted[s0:s1] = False
         leg_len = np.linalg.norm(Jn[:, k] - Jn[:, h], axis=-1) + np.linalg.norm(Jn[:, a] - Jn[:, k], axis=-1)
 
         def reachable(s0, s1, corr, h=h, a=a, leg_len=leg_len):
@@ -261,7 +268,7 @@ def foot_lock(local_rotmats: np.ndarray, transl: np.ndarray, skeleton: Skeleton,
     return out.numpy(), info
 
 
-def foot_lock_motion(motion, cfg: FootLockConfig = DEFAULT):
+def foot_lock_motion(motion, cfg: FootLockConfig = DEFAULT, allowed: np.ndarray | None = None):
     """:func:`foot_lock` on a :class:`scenemi.core.motion.Motion`; the frames listed in
     ``meta['exact_frames']`` (as :func:`scenemi.model.sampler.inbetween` writes them) stay exact. Returns
     a new Motion whose ``meta['foot_lock']`` holds the thresholds and what was done."""
@@ -269,6 +276,6 @@ def foot_lock_motion(motion, cfg: FootLockConfig = DEFAULT):
 
     exact = np.zeros(len(motion), bool)
     exact[np.asarray(motion.meta.get("exact_frames", []), int)] = True
-    L, info = foot_lock(motion.local_rotmats, motion.transl, motion.skeleton, motion.fps, exact, cfg)
+    L, info = foot_lock(motion.local_rotmats, motion.transl, motion.skeleton, motion.fps, exact, cfg, allowed)
     meta = {**motion.meta, "foot_lock": {**cfg.to_dict(), **info}}
     return Motion(L, np.array(motion.transl, np.float64), motion.skeleton, motion.fps, motion.valid, meta)

@@ -23,10 +23,17 @@ import numpy as np
 from scenemi.core.baselines import smooth, white_noise_gain
 from scenemi.core.motion import Motion
 from scenemi.errors import InputError
+from scenemi.model.footlock import FootLockConfig
 
 DEFAULT_EVERY = 15
 DEFAULT_MEDIAN = 5
 DEFAULT_SIGMA = 2.0
+
+
+# Where the captured toe may support a plant: below 12 cm (a video's floor and feet are a few cm
+# off) and slower than 1.5 m/s. Measured on the rendered clips (docs/end-to-end.md): WA-MPJPE as
+# good as or better than plants without it, and no false plant held 44 cm from a moving foot.
+CAPTURE_PLANT = FootLockConfig(height=0.12, speed=1.5)
 
 
 def select_keys(confident: np.ndarray, every: int) -> tuple[np.ndarray, list, list]:
@@ -95,12 +102,24 @@ def key_poses(motion: Motion, every: int = DEFAULT_EVERY, usable: np.ndarray | N
     return Motion(filtered.local_rotmats, filtered.transl, motion.skeleton, motion.fps, mask, meta), record
 
 
-def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, **kwargs) -> Motion:
+def capture_plants(evidence: Motion, cfg=None) -> np.ndarray:
+    """(T, 2) bool, left and right: frames where the captured motion's own (pre-filtered) toe is
+    low and slow enough (:data:`CAPTURE_PLANT`) that the video supports a planted foot there."""
+    from scenemi.model.footlock import LEGS, detect_plants
+
+    cfg = CAPTURE_PLANT if cfg is None else cfg
+    J = evidence.joints
+    return np.stack([detect_plants(J[:, leg[3]], evidence.fps, cfg) for leg in LEGS], axis=1)
+
+
+def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion | None = None, **kwargs) -> Motion:
     """:func:`scenemi.inbetween` of noisy captured keys (``keys`` on the whole timeline, its poses at
-    ``key_frames``), then the foot-contact clean-up with no frame held exact (see the module
-    docstring); ``kwargs`` go to :func:`scenemi.inbetween` (``foot_lock`` a config or False)."""
+    ``key_frames``), then the foot-contact clean-up with no frame held exact, its plants cut to the
+    frames where ``evidence`` (the pre-filtered captured motion, default ``keys`` itself) has a low,
+    slow toe (see the module docstring); ``kwargs`` go to :func:`scenemi.inbetween` (``foot_lock`` a
+    config or False)."""
     from scenemi.model.footlock import DEFAULT as LOCK_DEFAULT
-    from scenemi.model.footlock import FootLockConfig, foot_lock_motion
+    from scenemi.model.footlock import foot_lock_motion
     from scenemi.model.sampler import inbetween
 
     lock = kwargs.pop("foot_lock", True)
@@ -110,9 +129,12 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, **kwargs) -> Moti
     cfg = lock if isinstance(lock, FootLockConfig) else LOCK_DEFAULT
     exact = out.meta.get("exact_frames", [])
     free = Motion(out.local_rotmats, out.transl, out.skeleton, out.fps, out.valid, {**out.meta, "exact_frames": []})
-    locked = foot_lock_motion(free, cfg)
+    allowed = capture_plants(keys if evidence is None else evidence)
+    locked = foot_lock_motion(free, cfg, allowed)
     locked.meta["exact_frames"] = exact
     locked.meta["foot_lock"]["exact_frames_held"] = False
+    locked.meta["foot_lock"]["capture_plants"] = {**CAPTURE_PLANT.to_dict(),
+                                                  "allowed_fraction": allowed.mean(axis=0).round(4).tolist()}
     return locked
 
 
