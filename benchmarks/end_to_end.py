@@ -51,7 +51,9 @@ METHODS = ("raw", "smoothed", "refined")
 
 def clips_with_truth(truth: Path, tokens: list[str] | None) -> dict[str, Path]:
     """{clip: video} for every sample video whose true motion exists (filtered by ``tokens``)."""
-    cand = {n: p for n, p in world.candidate_clips(truth).items() if (truth / f"{n}.motion.npz").is_file()}
+    videos = {**world.candidate_clips(truth),
+              **{p.stem: p for p in sorted((REPO / "samples" / "scene").glob("*.mp4"))}}   # the furnished rooms
+    cand = {n: p for n, p in sorted(videos.items()) if (truth / f"{n}.motion.npz").is_file()}
     if not tokens:
         return cand
     out = {n: p for n, p in cand.items() if any(fnmatch.fnmatch(n, t) for t in tokens)}
