@@ -253,7 +253,8 @@ def test_autoregressive_400_frames_meets_keys_without_seams():
     out = inbetween(gt, keys, model=stub, steps=4, seed=0)
     assert len(out) == 400 and out.meta["windows"] == 6
     assert out.meta["window_starts"] == plan_windows(400, 121) == [0, 61, 122, 183, 244, 279]
-    assert out.meta["window_seams"] == [120, 181, 242, 303, 364]        # the last frame each window inherited
+    # the last frame each window inherited: the previous window's last key (the frames after it are made anew)
+    assert out.meta["window_seams"] == [120, 180, 240, 300, 360]
     np.testing.assert_allclose(out.joints[keys], gt.joints[keys], atol=1e-9)
     steps = frame_steps(out.joints)
     seams = set()

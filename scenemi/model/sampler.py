@@ -273,7 +273,7 @@ class _State:
         self.tr = np.zeros((seq.length, 3))
         self.done = 0                      # frames [0, done) committed
         self.exact = np.zeros(seq.length, bool)
-        self.window_seams: list[int] = []  # last frame each window inherited
+        self.window_seams: list[int] = []  # last frame each window inherited (the previous one's last key)
         self.gen = torch.Generator().manual_seed(int(seq.seed))
         self.shape = shape_feature(seq.skeleton).astype(np.float32)
         self.body = body
@@ -323,14 +323,25 @@ class _State:
         if ov.any():
             self.window_seams.append(self.done - 1)
             n = int(ov.sum())
-            a = (np.arange(1, n + 1) / (n + 1))[:, None]
+            # smootherstep, not a linear ramp: where two windows disagree, a ramp's kink at either
+            # end of the overlap is a jerk spike (jerk is the third difference); 6x^5-15x^4+10x^3
+            # has zero first and second derivatives at both ends
+            x = np.arange(1, n + 1) / (n + 1)
+            a = (x * x * x * (x * (6.0 * x - 15.0) + 10.0))[:, None]
             f = fr[ov]
             d6 = (1 - a[:, :, None]) * rot.matrix_to_rot6d(self.rot[f]) + a[:, :, None] * rot.matrix_to_rot6d(Rw[ov])
             self.rot[f] = rot.rot6d_to_matrix(d6)
             self.tr[f] = (1 - a) * self.tr[f] + a * trw[ov]
         new = ~ov
         self.rot[fr[new]], self.tr[fr[new]] = Rw[new], trw[new]
-        self.done = max(self.done, int(fr.max()) + 1)
+        end = int(fr.max()) + 1
+        keys_here = fr[w["user"][real]]
+        if k + 1 < len(self.starts) and keys_here.size:
+            # the frames after this window's last key were extrapolated towards no key: the next
+            # window, which sees the keys beyond, makes them anew instead of inheriting them (a
+            # fast move right after the window's end would otherwise force a jump at the seam)
+            end = min(end, max(int(keys_here.max()) + 1, self.starts[k + 1] + 1))
+        self.done = max(self.done, end)
         ex = (final_imp & w["user"])[real]
         self.exact[fr[ex]] = True
 
