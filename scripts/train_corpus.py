@@ -79,7 +79,9 @@ def main() -> None:
 
     # items (occupancy, BPS at every frame) are kept: a room costs about 0.3 s to build, and the
     # key masks, noise and diffusion steps are drawn afresh every step anyway
-    ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=1 << 20)
+    # ... and so the scenes need not be: each holds an open3d RaycastingScene, and a few thousand
+    # of them alive at once crash open3d (a segfault in its constructor, seen at step 211)
+    ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=64)
     stats = None if (args.resume or args.init) else corpus_stats(args.corpus)
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                               save_every=args.save_every, lambda_foot=args.lambda_foot,
