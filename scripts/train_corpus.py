@@ -78,9 +78,9 @@ def main() -> None:
             return rooms(window, seed) if seed < cut else None
 
     # items (occupancy, BPS at every frame) are kept: a room costs about 0.3 s to build, and the
-    # key masks, noise and diffusion steps are drawn afresh every step anyway
-    # ... and so the scenes need not be: each holds an open3d RaycastingScene, and a few thousand
-    # of them alive at once crash open3d (a segfault in its constructor, seen at step 211)
+    # key masks, noise and diffusion steps are drawn afresh every step anyway; so the scenes need
+    # not be kept: each holds an open3d RaycastingScene, and with every room of 211 steps alive
+    # (some 1,700) open3d segfaulted in that constructor
     ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=64)
     stats = None if (args.resume or args.init) else corpus_stats(args.corpus)
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
