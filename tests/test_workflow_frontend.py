@@ -90,8 +90,10 @@ def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
     bad = summ["videos"]["empty_room"]
     assert bad["status"] == "failed" and bad["stage"] == "hmr" and "no person found" in (bad["error"] or "")
     assert bad["log"].endswith("logs/hmr/empty_room.log")
-    # the browsable report, with each stage's pictures
-    rep = subprocess.run(cmd + ["--report", str(tmp_path / "report.html")], cwd=REPO, capture_output=True, text=True,
+    # the browsable report, with each stage's pictures: of the videos that finished (a report of the
+    # whole DAG refuses the empty room's missing pictures), named by their targets
+    rep = subprocess.run(cmd + ["--report", str(tmp_path / "report.html"), str(lay.metrics_json(v)),
+                                str(lay.refine_overlay(v))], cwd=REPO, capture_output=True, text=True,
                          timeout=300, env={**os.environ, "PYTHONDONTWRITEBYTECODE": "1"})
     assert rep.returncode == 0, rep.stdout + rep.stderr
     html = (tmp_path / "report.html").read_text(errors="replace")
