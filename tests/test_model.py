@@ -273,6 +273,23 @@ def test_autoregressive_400_frames_meets_keys_without_seams():
     assert len(short) == 50 and short.meta["windows"] == 1
 
 
+def test_a_window_does_not_pass_on_the_frames_after_its_last_key():
+    # keys 0 and 105 in the first window (0-120); the next key, 125, is 1 m further on. The stub
+    # holds the pose after a window's last key, so frames 106-120 of window 0 stand still: were
+    # they inherited, window 1 would have to cover the metre in the 5 frames 120-125.
+    cfg = TINY.replace(noise_aware=False)
+    stub = ModelBundle(KeyInterpolator(cfg), cfg, Stats.identity())
+    gt = synthetic_motion(200, seed=3)
+    tr = gt.transl.copy()
+    tr[125:] += [1.0, 0.0, 0.0]
+    gt = Motion(gt.local_rotmats, tr, gt.skeleton, gt.fps)
+    keys = [0, 105, 125, 199]
+    out = inbetween(gt, keys, model=stub, steps=4, seed=0, seam_smoothing=False, foot_lock=False)
+    assert out.meta["window_seams"][0] == 105                     # window 1 inherited up to key 105 only
+    root = out.joints[105:126, 0, 0]
+    assert np.diff(root).max() < 1.5 * (root[-1] - root[0]) / 20   # the metre spread over 20 frames
+
+
 class Evil:
     def __reduce__(self):
         return (print, ("this must never run",))
