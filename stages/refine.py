@@ -6,7 +6,8 @@ frames, autoregressive with the last 60 frames reused; on a GPU when one is pres
 
 - ``refine/motion.npz`` (the motion format; ``meta`` says which sampler ran: steps, eta, T*,
   guidance, seed, model, windows) and ``refine/motion.bvh``;
-- ``refine/overlay.mp4``: the raw (left) and the refined (right) skeleton projected on the video;
+- ``refine/overlay.mp4``: the raw (left) and the refined (right) body (surface and skeleton)
+  projected on the video;
 - ``refine/render.png``: the refined body in the reconstructed scene, seen from the video's
   camera over the middle frame and from above at a slant, with the raw and refined pelvis paths.
 """
@@ -108,7 +109,8 @@ def _cameras(cam: dict, n: int) -> np.ndarray:
 
 def write_overlay(path, frames_dir: Path, video: dict, cam: dict, raw: Motion, refined: Motion,
                   log: logging.Logger) -> str:
-    """Side by side: the raw skeleton (left) and the refined one (right) on the video frames."""
+    """Side by side: the raw body (left) and the refined one (right), surface and skeleton, on the
+    video frames."""
     from stages.hmr import _VideoWriter, draw_skeleton
     from stages.segment import iter_frames
 
@@ -121,13 +123,26 @@ def write_overlay(path, frames_dir: Path, video: dict, cam: dict, raw: Motion, r
     K = np.asarray(cam["K"], np.float64)
     uv = {name: project_joints(m.joints[frame_of], K, C) for name, m in (("raw", raw), ("refined", refined))}
     valid = {"raw": raw.valid[frame_of], "refined": refined.valid[frame_of]}
+    # the body surface under the skeleton, at the halves' size (about 50 ms a body and frame)
+    from scenemi.data.render import posed_vertices
+
+    verts = {}
+    for name, m in (("raw", raw), ("refined", refined)):
+        verts[name], faces = posed_vertices(m)
+    Ks = K.copy()
+    Ks[:2] *= np.array([[w / W], [h / H]])
+    colour = {"raw": np.array([90.0, 110.0, 230.0]), "refined": np.array([230.0, 150.0, 80.0])}
 
     def draw(i, img):
         halves = []
+        small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
         for name in ("raw", "refined"):
-            im = img.copy()
-            draw_skeleton(im, uv[name][i] if valid[name][i] else None)
-            im = cv2.resize(im, (w, h), interpolation=cv2.INTER_AREA)
+            im = small
+            if valid[name][i]:
+                im = render_view([(verts[name][frame_of[i]], faces, colour[name])], Ks, C[i], w, h, small,
+                                 alpha=np.full(len(faces), 0.55))
+            im = im.copy()
+            draw_skeleton(im, uv[name][i] * np.array([w / W, h / H]) if valid[name][i] else None)
             label = f"{name}  frame {i}"
             cv2.putText(im, label, (10, h - 14), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (0, 0, 0), 4, cv2.LINE_AA)
             cv2.putText(im, label, (10, h - 14), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2, cv2.LINE_AA)
