@@ -114,7 +114,7 @@ def plot(path, metrics: dict, motions: dict[str, Motion], title: str) -> None:
 def run(motion_raw, motion_refined, keyframes_npz, scene_sdf, out_json, out_png, out_html=None, out_glb=None,
         scene_glb=None, cfg: dict | None = None, log: logging.Logger = log) -> dict:
     """Metrics of raw, smoothed and refined motion; the plot; the viewer and the glTF when asked."""
-    cfg = {**load_config(require_videos=False), **(cfg or {})}
+    cfg = load_config(cfg or {}, require_videos=False)
     raw_full = load_motion(motion_raw)
     ref_full = load_motion(motion_refined)
     keys_full = load_motion(keyframes_npz)

@@ -72,7 +72,7 @@ from scenemi import __version__
 from scenemi.errors import InputError
 from scenemi.core.ik import fit_skeleton, inverse_kinematics
 from scenemi.core.io.atomic import atomic_path, write_npz
-from scenemi.core.motion import Motion, save_motion
+from scenemi.core.motion import Motion, nearest_valid, save_motion
 from scenemi.core.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, Skeleton
 
 from . import blazepose as bp
@@ -357,15 +357,6 @@ def write_overlay(path: str | os.PathLike, frames_dir: Path, n: int, fps: float,
 # The stage
 # ----------------------------------------------------------------------------------------
 
-def _nearest_valid(valid: np.ndarray) -> np.ndarray:
-    """For each frame, the index of the nearest valid frame (ties: the earlier)."""
-    idx = np.flatnonzero(valid)
-    t = np.arange(len(valid))
-    pos = np.clip(np.searchsorted(idx, t), 0, len(idx) - 1)
-    prev = np.clip(pos - 1, 0, len(idx) - 1)
-    return np.where(np.abs(idx[prev] - t) <= np.abs(idx[pos] - t), idx[prev], idx[pos])
-
-
 def run(video_json: str | os.PathLike, intrinsics_json: str | os.PathLike,
         segment_json: str | os.PathLike | None, out_landmarks: str | os.PathLike,
         out_motion_cam: str | os.PathLike, out_overlay: str | os.PathLike, cfg: dict | None = None,
@@ -498,7 +489,7 @@ def run(video_json: str | os.PathLike, intrinsics_json: str | os.PathLike,
         log.info("known stature %.3f m (estimated %.3f m): body and distances scaled by %.3f",
                  subject_height, estimated_height, stature_scale)
     local_v, transl_v = inverse_kinematics(joints_cam[vidx], skeleton)
-    src = np.searchsorted(vidx, _nearest_valid(valid))  # position in vidx of each frame's source
+    src = np.searchsorted(vidx, nearest_valid(valid))  # position in vidx of each frame's source
     local = local_v[src]
     transl = transl_v[src]
     motion = Motion(local, transl, skeleton, fps=fps, valid=valid,

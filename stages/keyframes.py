@@ -106,7 +106,7 @@ def plot(path, raw: Motion, filtered: Motion, keys: np.ndarray, confident: np.nd
 def run(motion_raw: str | os.PathLike, landmarks: str | os.PathLike | None, out_npz: str | os.PathLike,
         out_png: str | os.PathLike, cfg: dict | None = None, log: logging.Logger = log) -> dict:
     """Choose and pre-filter the key poses of ``motion_raw``; write ``out_npz`` and ``out_png``."""
-    cfg = {**load_config(require_videos=False), **(cfg or {})}
+    cfg = load_config(cfg or {}, require_videos=False)
     every = int(cfg["keyframe_every"])
     raw = load_motion(motion_raw)
     if raw.meta.get("frame", "world") != "world":

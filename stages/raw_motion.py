@@ -53,12 +53,17 @@ def to_world(motion: Motion, cam2world: np.ndarray) -> Motion:
     return Motion(L, transl, motion.skeleton, motion.fps, motion.valid, meta)
 
 
+def grid_ticks(frame_times, fps: float = GRID_FPS) -> np.ndarray:
+    """The grid frame of each extracted frame: the ``fps`` grid starts at the first frame's time."""
+    times = np.asarray(frame_times, dtype=np.float64)
+    return np.rint((times - times[0]) * fps).astype(int)
+
+
 def to_grid(motion: Motion, frame_times: np.ndarray, fps: float = GRID_FPS) -> Motion:
     """Put frames taken at ``frame_times`` (s) on the ``fps`` grid starting at the first frame."""
-    times = np.asarray(frame_times, dtype=np.float64)
-    if len(times) != len(motion):
-        raise InputError(None, f"{len(times)} frame times for a motion of {len(motion)} frames")
-    ticks = np.rint((times - times[0]) * fps).astype(int)
+    if len(frame_times) != len(motion):
+        raise InputError(None, f"{len(frame_times)} frame times for a motion of {len(motion)} frames")
+    ticks = grid_ticks(frame_times, fps)
     if len(ticks) and np.all(np.diff(ticks) == 1) and ticks[0] == 0:
         return Motion(motion.local_rotmats, motion.transl, motion.skeleton, fps, motion.valid,
                       {**motion.meta, "fps": fps})

@@ -34,17 +34,6 @@ log = logging.getLogger("stages.refine")
 OVERLAY_MAX_WIDTH = 960   # each half of the side-by-side overlay
 
 
-def pick_device(name: str | None) -> str:
-    """The torch device: the configured one, else a GPU when present, else the CPU."""
-    import torch
-
-    if name:
-        if name.startswith("cuda") and not torch.cuda.is_available():
-            raise InputError(None, f"refine_device is {name!r} but torch sees no GPU here")
-        return name
-    return "cuda" if torch.cuda.is_available() else "cpu"
-
-
 def load_scene_or_none(path, use: bool, log: logging.Logger):
     """The scene SceneMI sees (None when switched off); a scene that cannot be read is an error."""
     if not use:
@@ -62,16 +51,15 @@ def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger) -> Motion:
     k = np.flatnonzero(keys.valid)
     if k.size < 2:
         raise InputError(None, f"in-betweening needs at least two key poses, the key file marks {k.size}")
-    device = pick_device(cfg["refine_device"])
+    from scenemi.model.train import pick_device
+
+    device = str(pick_device(cfg["refine_device"]))
     t0 = time.perf_counter()
     out = inbetween_noisy_keys(keys, k, scene, model=cfg["refine_checkpoint"], length=len(keys),
                                steps=int(cfg["refine_steps"]), guidance=float(cfg["refine_guidance"]),
                                t_star=cfg["refine_t_star"], overlap=int(cfg["refine_overlap"]), device=device,
                                seed=int(cfg["refine_seed"]), skeleton=keys.skeleton, progress=False)
     secs = time.perf_counter() - t0
-    valid = np.zeros(len(keys), bool)
-    valid[k[0]:k[-1] + 1] = True   # before the first / after the last key the model only extrapolates
-    out.valid = valid
     out.meta.update({"device": device, "seconds": round(secs, 2),
                      "sampler": f"{'DDPM, all' if int(cfg['refine_steps']) >= 1000 else 'DDIM respaced,'} "
                                 f"{int(cfg['refine_steps'])} steps, eta {out.meta.get('eta')}, "
@@ -84,11 +72,10 @@ def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger) -> Motion:
 # ------------------------------------------------------------------------------- pictures
 
 def _motion_frame_of_video_frames(video: dict, motion: Motion) -> np.ndarray:
-    """For each video frame, the motion frame at its time (the motion lives on the 30 fps grid)."""
-    n = int(video["n_frames"])
-    times = video.get("frame_times") or [i / float(video["fps"]) for i in range(n)]
-    idx = np.round(np.asarray(times[:n], np.float64) * motion.fps).astype(int)
-    return np.clip(idx, 0, len(motion) - 1)
+    """For each video frame, the motion frame at its time (the motion's grid starts at the first frame)."""
+    from stages.raw_motion import grid_ticks
+
+    return np.clip(grid_ticks(video["frame_times"], motion.fps), 0, len(motion) - 1)
 
 
 def project_joints(joints: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> np.ndarray:
@@ -103,7 +90,8 @@ def project_joints(joints: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> 
 
 
 def _cameras(cam: dict, n: int) -> np.ndarray:
-    M = np.asarray(cam["cam2world"], np.float64)
+    """(n, 4, 4) cam2world of each video frame (a static camera's one, repeated)."""
+    M = cam["cam2world_array"]
     return np.broadcast_to(M, (n, 4, 4)).copy() if M.shape == (4, 4) else M[:n]
 
 
@@ -120,7 +108,7 @@ def write_overlay(path, frames_dir: Path, video: dict, cam: dict, raw: Motion, r
     w, h = int(round(W * s)) // 2 * 2, int(round(H * s)) // 2 * 2
     frame_of = _motion_frame_of_video_frames(video, raw)
     C = _cameras(cam, n)
-    K = np.asarray(cam["K"], np.float64)
+    K = cam["K_array"]
     uv = {name: project_joints(m.joints[frame_of], K, C) for name, m in (("raw", raw), ("refined", refined))}
     valid = {"raw": raw.valid[frame_of], "refined": refined.valid[frame_of]}
     # the body surface under the skeleton, at the halves' size (about 50 ms a body and frame)
@@ -189,28 +177,15 @@ def render_view(meshes: list[tuple[np.ndarray, np.ndarray, np.ndarray]], K: np.n
     return np.clip(img.reshape(height, width, 3), 0, 255).astype(np.uint8)
 
 
-def _look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """cam2world (OpenCV camera: x right, y down, z forward) at ``eye`` looking at ``target``, z up."""
-    z = target - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= max(np.linalg.norm(x), 1e-9)
-    y = np.cross(z, x)
-    M = np.eye(4)
-    M[:3, :3] = np.stack([x, y, z], axis=1)
-    M[:3, 3] = eye
-    return M
-
-
 def write_render(path, scene_mesh: list | None, refined: Motion, raw: Motion, cam: dict, background: np.ndarray | None,
                  frame: int, cam_index: int | None = None, n_bodies: int = 5) -> None:
     """Two views of the refined body in the scene: the video's camera over ``background`` at
     ``frame``, and a slanted view from above with ``n_bodies`` poses along the motion."""
-    from scenemi.data.render import posed_vertices
+    from scenemi.data.render import look_at, posed_vertices, project
 
-    K = np.asarray(cam["K"], np.float64)
+    K = cam["K_array"]
     W, H = int(cam["width"]), int(cam["height"])
-    C = np.asarray(cam["cam2world"], np.float64).reshape(-1, 4, 4)
+    C = cam["cam2world_array"].reshape(-1, 4, 4)
     cam_index = frame if cam_index is None else cam_index
     scene_parts = [(p.vertices, p.faces, np.array([190.0, 190.0, 190.0]) if p.name == "floor"
                     else np.array([200.0, 165.0, 110.0])) for p in (scene_mesh or [])]
@@ -235,10 +210,9 @@ def write_render(path, scene_mesh: list | None, refined: Motion, raw: Motion, ca
     for b in range(1, len(verts)):
         a = b / max(1, len(verts) - 1)
         bodies.append((verts[b], faces, skin * (0.55 + 0.45 * a)))
-    top = render_view(scene_parts + bodies, Kt, _look_at(eye, centre), W, H)
-    from scenemi.data.render import project
-
-    w2c = np.linalg.inv(_look_at(eye, centre))
+    view = look_at(eye, centre)
+    top = render_view(scene_parts + bodies, Kt, view, W, H)
+    w2c = np.linalg.inv(view)
     for m, colour in ((raw, (60, 60, 220)), (refined, (200, 120, 40))):
         fr = np.flatnonzero(m.valid)
         p = m.joints[fr, 0] * np.array([1, 1, 0])
@@ -264,7 +238,7 @@ def run(keyframes_npz, scene_sdf, motion_raw, video_json, camera_json, out_npz, 
         cfg: dict | None = None, log: logging.Logger = log, scene_mesh_path=None) -> dict:
     """Refine the key poses in the scene; write the motion (.npz, .bvh), the overlay and the render
     (``scene_mesh_path``: the scene's meshes for it, ``scene/scene.glb``)."""
-    cfg = {**load_config(require_videos=False), **(cfg or {})}
+    cfg = load_config(cfg or {}, require_videos=False)
     keys = load_motion(keyframes_npz)
     raw = load_motion(motion_raw)
     if len(keys) != len(raw):
@@ -287,7 +261,8 @@ def run(keyframes_npz, scene_sdf, motion_raw, video_json, camera_json, out_npz, 
     from stages.gltf_export import read_scene_parts
 
     mesh = read_scene_parts(scene_mesh_path) if scene_mesh_path is not None else None
-    mid = int(np.flatnonzero(refined.valid)[len(np.flatnonzero(refined.valid)) // 2])
+    span = np.flatnonzero(refined.valid)
+    mid = int(span[len(span) // 2])
     frame_of = _motion_frame_of_video_frames(video, refined)
     vid_frame = int(np.argmin(np.abs(frame_of - mid)))
     bg = cv2.imread(str(frames_dir / frame_name(vid_frame)), cv2.IMREAD_COLOR)

@@ -62,3 +62,10 @@ def test_bad_camera_file(rng, tmp_path):
     (tmp_path / "camera.json").write_text(json.dumps({"cam2world": [[1, 0], [0, 1]]}))
     with pytest.raises(InputError, match="camera.json: cam2world must be"):
         raw_motion.load_cam2world(tmp_path / "camera.json", 3)
+
+
+def test_grid_ticks_count_from_the_first_frame():
+    from stages.raw_motion import grid_ticks
+
+    # a clip whose first extracted frame is not at 0 s (a trimmed source, PROX time stamps)
+    assert grid_ticks([12.0, 12.0 + 1 / 30, 12.0 + 2 / 30, 12.1 + 1 / 30]).tolist() == [0, 1, 2, 4]

@@ -163,3 +163,15 @@ def test_evaluate_stage_compares_raw_smoothed_and_refined(tmp_path):
     save_motion(short, Motion(truth.local_rotmats[:30], truth.transl[:30], truth.skeleton, 30.0))
     with pytest.raises(InputError, match="short.npz.*one timeline"):
         evaluate.run(tmp_path / "raw.npz", short, tmp_path / "kf.npz", scene, tmp_path / "m2.json", tmp_path / "m2.png")
+
+
+def test_a_gpu_asked_for_where_there_is_none_is_a_clear_error():
+    import torch
+
+    from scenemi.model.train import pick_device
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU")
+    assert str(pick_device(None)) == "cpu" and str(pick_device("auto")) == "cpu"
+    with pytest.raises(InputError, match="'cuda:1' asked for, but torch sees no GPU"):
+        pick_device("cuda:1")

@@ -18,7 +18,7 @@ import numpy as np
 
 from scenemi.core import rotations as rot
 from scenemi.errors import InputError
-from scenemi.core.motion import Motion
+from scenemi.core.motion import Motion, nearest_valid
 
 
 def _slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -81,17 +81,6 @@ def gaussian_smooth(x: np.ndarray, sigma: float) -> np.ndarray:
     return sum(k[i] * pad[i:i + T] for i in range(2 * h + 1))
 
 
-def _fill_invalid(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Frames with no observation take the nearest valid frame's value (so filters see no gap)."""
-    if valid.all():
-        return x
-    idx = np.flatnonzero(valid)
-    near = idx[np.clip(np.searchsorted(idx, np.arange(len(x))), 0, len(idx) - 1)]
-    prev = idx[np.clip(np.searchsorted(idx, np.arange(len(x))) - 1, 0, len(idx) - 1)]
-    near = np.where(np.abs(prev - np.arange(len(x))) < np.abs(near - np.arange(len(x))), prev, near)
-    return x[near]
-
-
 def smooth(motion: Motion, sigma: float = 2.0, median: int = 5) -> Motion:
     """A temporal smoothing of ``motion``: every local rotation (as its 6D rotation feature) and the
     root translation go through a running median of ``median`` frames (robust: one wild frame
@@ -108,7 +97,9 @@ def smooth(motion: Motion, sigma: float = 2.0, median: int = 5) -> Motion:
         raise InputError(None, f"smoothing widths must be >= 0, got median {median}, sigma {sigma}")
     T = len(motion)
     d6 = np.asarray(rot.matrix_to_rot6d(motion.local_rotmats)).reshape(T, -1)
-    x = _fill_invalid(np.concatenate([d6, motion.transl], axis=1), valid)
+    x = np.concatenate([d6, motion.transl], axis=1)
+    if not valid.all():
+        x = x[nearest_valid(valid)]     # so the filters see no gap
     if median > 1 and T > 2:
         x = median_filter(x, size=(min(int(median), T), 1), mode="nearest")
     x = gaussian_smooth(x, float(sigma))

@@ -148,6 +148,15 @@ def load_motion(path: str | os.PathLike) -> Motion:
                                   fps=fps, valid=valid, meta=meta)
 
 
+def nearest_valid(valid: np.ndarray) -> np.ndarray:
+    """For each frame, the index of the nearest valid frame (ties: the earlier); at least one must be."""
+    idx = np.flatnonzero(valid)
+    t = np.arange(len(valid))
+    pos = np.clip(np.searchsorted(idx, t), 0, len(idx) - 1)
+    prev = np.clip(pos - 1, 0, len(idx) - 1)
+    return np.where(np.abs(idx[prev] - t) <= np.abs(idx[pos] - t), idx[prev], idx[pos])
+
+
 def resample_positions(positions: np.ndarray, src_fps: float, dst_fps: float) -> np.ndarray:
     """Linear resampling of (T, ..., 3) positions onto the dst grid (exact decimation for integer ratios)."""
     T = positions.shape[0]

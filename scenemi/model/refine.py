@@ -116,7 +116,8 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     """:func:`scenemi.inbetween` of noisy captured keys (``keys`` on the whole timeline, its poses at
     ``key_frames``), then the foot-contact clean-up with no frame held exact, its plants cut to the
     frames where ``evidence`` (the pre-filtered captured motion, default ``keys`` itself) has a low,
-    slow toe (see the module docstring); ``kwargs`` go to :func:`scenemi.inbetween` (``foot_lock`` a
+    slow toe (see the module docstring). Frames outside the first and last key are not ``valid``.
+    ``kwargs`` go to :func:`scenemi.inbetween` (``foot_lock`` a
     config or False)."""
     from scenemi.model.footlock import DEFAULT as LOCK_DEFAULT
     from scenemi.model.footlock import foot_lock_motion
@@ -124,6 +125,9 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
 
     lock = kwargs.pop("foot_lock", True)
     out = inbetween(keys, key_frames, scene=scene, foot_lock=False, **kwargs)
+    k = np.asarray(key_frames)
+    out.valid = np.zeros(len(out), bool)
+    out.valid[k.min():k.max() + 1] = True   # before the first / after the last key the model only extrapolates
     if lock is False or lock is None:
         return out
     cfg = lock if isinstance(lock, FootLockConfig) else LOCK_DEFAULT
@@ -151,9 +155,7 @@ def refine(motion: Motion, scene=None, *, every: int = DEFAULT_EVERY, usable: np
     out = inbetween_noisy_keys(keys_motion, k, scene, model=model, length=len(motion), steps=steps,
                                guidance=guidance, t_star=t_star, overlap=overlap, device=device, seed=seed,
                                progress=progress, skeleton=motion.skeleton)
-    valid = np.zeros(len(motion), bool)
-    valid[k[0]:k[-1] + 1] = True
-    out.valid = valid & np.asarray(motion.valid, bool) | (valid & np.isin(np.arange(len(motion)), k))
+    out.valid &= np.asarray(motion.valid, bool) | np.isin(np.arange(len(motion)), k)   # and none the input lacked
     out.meta["keys"] = record
     out.meta["producer"] = "scenemi.refine"
     return out

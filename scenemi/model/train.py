@@ -500,9 +500,14 @@ def batch_sampler(dataset, tcfg: TrainConfig, start_step: int) -> StepBatchSampl
 
 
 def pick_device(device=None) -> torch.device:
+    """The torch device: ``None``/``"auto"`` a GPU when present, else the CPU; a GPU asked for
+    where torch sees none is a clear error, not one from deep inside the first ``.to()``."""
     if device is None or device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InputError(None, f"device {device!r} asked for, but torch sees no GPU here")
+    return dev
 
 
 def _lr_at(step: int, tcfg: TrainConfig) -> float:
