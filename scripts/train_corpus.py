@@ -4,6 +4,7 @@
         [--furniture FURNITURE_DIR] [--room-fraction 0.5] [--resume runs/cpu/checkpoint.pt]
         [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors] [--max-minutes M]
         [--aug-bones 0.1 0.05] [--aug-speed 0.8 1.25] [--rooms ROOMS.jsonl] [--balance-sources 0.5]
+        [--lambda-pen 20] [--shortcut-boost 5]
 
 A chunk: ``--max-minutes`` stops the run with a resumable ``checkpoint.pt`` (and the EMA weights
 exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly.
@@ -55,6 +56,11 @@ def main() -> None:
     ap.add_argument("--balance-sources", type=float, metavar="A",
                     help="draw a window of a source with n windows with weight n^-A (0: all windows alike, "
                          "1: all sources alike; 0.5 gives HDM05 9%% of the 4x corpus's draws instead of 1%%)")
+    ap.add_argument("--lambda-pen", type=float,
+                    help="weight of the scene-penetration loss (body points reaching into the occupancy grid's "
+                         "furniture beyond the truth's; 0: off, as in the presets)")
+    ap.add_argument("--shortcut-boost", type=float,
+                    help="with --rooms: draw the windows whose room is a shortcut room this many times as often")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--device")
     args = ap.parse_args()
@@ -86,7 +92,8 @@ def main() -> None:
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                               save_every=args.save_every, lambda_foot=args.lambda_foot,
                                               lambda_acc=args.lambda_acc, warmup_steps=args.warmup_steps,
-                                              balance_sources=args.balance_sources)
+                                              balance_sources=args.balance_sources, lambda_pen=args.lambda_pen,
+                                              shortcut_boost=args.shortcut_boost)
     if args.aug_bones:
         tcfg = tcfg.replace(aug_bone_global=args.aug_bones[0], aug_bone_part=args.aug_bones[1])
     if args.aug_speed:

@@ -294,6 +294,7 @@ def test_precomputed_rooms_match_the_rooms_placed_on_the_fly(library, walk, turn
     assert not wants_room(seeds[2], 0.5)
     rooms = PrecomputedRooms(out, library)
     assert len(rooms) == 2 and rooms(walk, seeds[2]) is None
+    assert [rooms.kind(s) for s in seeds] == ["shortcut", "around", None]
     assert rooms.spec(seeds[0]) == synthesize_room(turn, library, seeds[0], kind="shortcut")
     assert rooms.spec(seeds[1]) == synthesize_room(walk, library, seeds[1])
     assert not rooms(turn, seeds[0]).is_empty

@@ -199,6 +199,61 @@ def test_source_balance_draws_sources_alike_and_by_step():
         WeightedStepBatchSampler([0.0, 0.0], 4, 0, 0, 1)
 
 
+def test_penetration_field_and_samples():
+    from scenemi.model.scene_features import GRID_SHAPE, VOXEL, cell_centres, penetration_field, sample_field
+
+    occ = np.zeros((1,) + GRID_SHAPE, np.uint8)
+    occ[0, 0:8, 20:30, 20:30] = 1                                 # a 1 m box, 0.8 m high, x in [-0.4, 0.6]
+    f = penetration_field(occ, margin_cells=1, depth_cells=5)
+    C = torch.tensor(cell_centres(), dtype=torch.float32)
+    row = f[0, 3, 25, 15:26]                                       # along x, through the box
+    # 0 beyond one cell, one voxel per cell towards the box and into it, down to depth_cells = 5
+    assert row.tolist() == pytest.approx([VOXEL * k for k in (0, 0, 0, 0, 1, 2, 3, 4, 5, 6, 6)])
+    # trilinear between centres (a gradient that points out of the box) and zero off the grid
+    pts = torch.stack([C[3, 25, 19], 0.5 * (C[3, 25, 19] + C[3, 25, 20]), torch.tensor([9.0, 0.0, 0.3])])[None]
+    assert sample_field(f, pts)[0].tolist() == pytest.approx([0.1, 0.15, 0.0], abs=1e-6)
+
+
+def test_penetration_loss_counts_only_what_the_truth_does_not():
+    from scenemi.model.scene_features import GRID_SHAPE
+    from scenemi.model.train import penetration_loss
+
+    occ = torch.zeros((2,) + GRID_SHAPE, dtype=torch.uint8)
+    occ[:, 0:8, 20:30, 20:30] = 1                                 # the box of the test above
+    gt = torch.zeros(2, 4, 22, 3)
+    gt[..., 0], gt[..., 2] = -1.5, 0.3                            # every joint 1.5 m left of the box, 0.3 m up
+    keep = torch.tensor([True, True])
+    assert float(penetration_loss(gt, gt, occ, keep)) == 0.0
+    pred = gt.clone()
+    pred[0, 1, :, 0] = 0.1                                        # one frame of window 0 inside the box
+    inside = float(penetration_loss(pred, gt, occ, keep))
+    assert inside > 0
+    assert float(penetration_loss(pred, gt, occ, torch.tensor([False, True]))) == 0.0   # scene not seen
+    assert float(penetration_loss(pred, pred, occ, keep)) == 0.0  # the truth itself sits there: free
+    pred.requires_grad_(True)
+    penetration_loss(pred, gt, occ, keep).backward()
+    assert pred.grad[0, 1, :, :2].abs().sum() > 0 and pred.grad[1].abs().sum() == 0
+
+
+def test_shortcut_rooms_are_drawn_more_often():
+    from scenemi.model.train import batch_sampler
+
+    class Rooms:
+        def __len__(self):
+            return 100
+
+        def window_room_kinds(self):
+            return ["shortcut"] * 10 + ["around"] * 40 + [None] * 50
+
+    tc = TRAIN_PRESETS["tiny"].replace(steps=400, batch_size=32, shortcut_boost=9.0)
+    drawn = np.concatenate(list(batch_sampler(Rooms(), tc, 0)))
+    assert abs(np.mean(drawn < 10) - 0.5) < 0.03                  # 10 windows x 9 against 90 x 1
+    with pytest.raises(ValueError, match="window_room_kinds"):
+        batch_sampler(MotionWindowDataset([synthetic_motion(121, seed=1)]), tc, 0)
+    with pytest.raises(ValueError, match="shortcut_boost"):
+        TRAIN_PRESETS["tiny"].replace(shortcut_boost=0.0)
+
+
 def test_source_balance_needs_named_sources(tmp_path, clip):
     tc = TRAIN_PRESETS["tiny"].replace(steps=2, balance_sources=0.5)
     with pytest.raises(ValueError, match="window_sources"):

@@ -539,6 +539,13 @@ class CorpusWindows(MotionWindowDataset):
         """The source (:func:`source_of`) of every window, for source-balanced training."""
         return [source_of(self._keys[mi][0]) for mi, _ in self.index]
 
+    def window_room_kinds(self) -> list[str | None]:
+        """The kind of every window's room (``"around"``, ``"shortcut"``; None: no room), where the
+        ``scene_fn`` can tell it without building the room (``scene_fn.kind(seed)``, as
+        :class:`scenemi.data.rooms.PrecomputedRooms` can); all None otherwise."""
+        kind = getattr(self.scene_fn, "kind", None)
+        return [kind(self.window_info(i)["seed"]) if kind else None for i in range(len(self))]
+
     def window_motion(self, i: int) -> tuple[int, Motion]:
         """``(seed, window)``: window ``i`` cut out of its (mirrored) clip, world frame, as
         ``scene_fn`` receives it."""

@@ -156,3 +156,45 @@ def window_scene_features(local_rotmats, transl, skeleton: Skeleton, key_mask, s
     occ = occupancy_grid(scene, R, t, signed=signed)
     bps = bps_features(local_rotmats, transl, skeleton, key_mask, scene, R, body)
     return SceneFeatures(occ, bps, has)
+
+
+# ------------------------------------------------------------------ penetration (training loss)
+def penetration_field(occupancy, margin_cells: int = 1, depth_cells: int = 5):
+    """A penalty field (B, 24, 48, 48) in metres from occupancy grids (B, 24, 48, 48): 0 farther than
+    ``margin_cells`` cells from any occupied cell, rising by one ``VOXEL`` per cell towards and into
+    the geometry (``depth_cells`` deep), so that its trilinear interpolation has a gradient that
+    points out of the furniture everywhere within that band.
+
+    Built from binary dilations and erosions (3x3x3 max-pools, Chebyshev distance in cells): a
+    cell ``c`` cells outside scores ``VOXEL (margin_cells - c + 1)``, an occupied cell ``d`` cells
+    deep ``VOXEL (margin_cells + min(d, depth_cells))``. Cheap on a batch (a few ms on CPU), so it is
+    computed per step rather than stored with every window.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    o = torch.as_tensor(occupancy).float()[:, None]
+    field = o.clone()
+    d = o
+    for _ in range(margin_cells):
+        d = F.max_pool3d(d, 3, 1, 1)
+        field = field + d
+    e = o
+    for _ in range(depth_cells - 1):
+        e = 1.0 - F.max_pool3d(1.0 - e, 3, 1, 1)
+        field = field + e
+    return VOXEL * field[:, 0]
+
+
+def sample_field(field, points):
+    """Trilinear samples (B, P) of grids (B, 24, 48, 48) at canonical-frame points (B, P, 3); zero
+    outside the grid. The grid's ``[z, y, x]`` order and cell centres are those of :func:`cell_centres`."""
+    import torch
+    import torch.nn.functional as F
+
+    p = torch.as_tensor(points)
+    g = torch.stack([p[..., 0] / GRID_HALF_EXTENT, p[..., 1] / GRID_HALF_EXTENT,
+                     p[..., 2] / (0.5 * GRID_HEIGHT) - 1.0], dim=-1)        # (x, y, z) -> (W, H, D)
+    out = F.grid_sample(field[:, None].to(p.dtype), g[:, None, None], mode="bilinear", padding_mode="zeros",
+                        align_corners=False)
+    return out[:, 0, 0, 0]

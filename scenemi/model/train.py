@@ -45,7 +45,9 @@ features once (cached in memory by default).
    and toe joints over the steps where the ground-truth foot is planted, i.e. its toe below
    ``FOOT_HEIGHT_THRESH`` in both frames and slower than ``FOOT_SPEED_THRESH``, the thresholds of
    the foot-skating metric; mean over steps and the four joints). The paper has neither L_acc
-   nor L_foot (both 0 in the ``paper`` preset).
+   nor L_foot (both 0 in the ``paper`` preset). Where the global scene is kept, ``lambda_pen``
+   L_pen (:func:`penetration_loss`): how far the predicted joints and bone midpoints reach into
+   the occupancy grid's furniture beyond the truth's own reach, not in the paper either.
 
 **Loop** (:func:`train`): AdamW, gradient clipping, EMA weights (with warm-up), CUDA with mixed
 precision (bf16, or fp16 with a grad scaler) when present, CPU otherwise; every step's randomness
@@ -81,9 +83,10 @@ from scenemi.core.io.atomic import write_json
 from scenemi.core.motion import Motion
 from scenemi.model.nn import ModelConfig, SceneMIDenoiser, get_config
 from scenemi.core.scene import Scene
-from scenemi.model.scene_features import bps_features, occupancy_grid, scene_has_geometry
+from scenemi.model.scene_features import (bps_features, occupancy_grid, penetration_field, sample_field,
+                                          scene_has_geometry)
 from scenemi.core.metrics import FOOT_HEIGHT_THRESH, FOOT_SPEED_THRESH
-from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, forward_kinematics
+from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, PARENTS, forward_kinematics
 
 log = logging.getLogger("scenemi")
 
@@ -230,6 +233,12 @@ class TrainConfig:
     lambda_vel: float = 10.0
     lambda_foot: float = 0.0            # MDM's foot-contact loss (not in the paper)
     lambda_acc: float = 0.0             # joint-acceleration matching (not in the paper)
+    # scene penetration beyond the truth's (not in the paper): the key poses already say where the
+    # body goes, so without it nothing in the losses needs the scene, and the scene branch learns
+    # to change nothing (measured: the same collisions with and without scene features)
+    lambda_pen: float = 0.0
+    pen_margin_cells: int = 1           # the penalty starts this many 0.1 m cells outside geometry
+    shortcut_boost: float = 1.0         # draw weight of a window whose room is a shortcut room
     p_drop_scene: float = 0.1
     p_interval: float = 0.3
     intervals: tuple = (3, 5, 10, 15, 20, 30, 60)
@@ -259,6 +268,8 @@ class TrainConfig:
             raise ValueError("steps and batch_size must be >= 1")
         if not (0 <= self.p_prefix and 0 <= self.p_interval and self.p_prefix + self.p_interval <= 1):
             raise ValueError("p_prefix + p_interval must be within [0, 1]")
+        if self.lambda_pen < 0 or self.pen_margin_cells < 0 or self.shortcut_boost <= 0:
+            raise ValueError("lambda_pen and pen_margin_cells must be >= 0 and shortcut_boost > 0")
         if not 0.0 <= self.balance_sources <= 1.0:
             raise ValueError(f"balance_sources must be within [0, 1], got {self.balance_sources}")
 
@@ -388,10 +399,36 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
     l_vel = _difference_loss(J_pred, J_gt, 1)
     l_foot = foot_contact_loss(J_pred, J_gt, 1.0 / net.cfg.fps)
     l_acc = accel_loss(J_pred, J_gt)
+    l_pen = (penetration_loss(J_pred, J_gt, batch["occupancy"], keep, tcfg.pen_margin_cells) if tcfg.lambda_pen > 0
+             else J_pred.new_zeros(()))
     loss = (l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel + tcfg.lambda_foot * l_foot
-            + tcfg.lambda_acc * l_acc)
+            + tcfg.lambda_acc * l_acc + tcfg.lambda_pen * l_pen)
     return {"loss": loss, "l_simple": l_simple, "l_joints": l_joints, "l_vel": l_vel, "l_foot": l_foot,
-            "l_acc": l_acc}
+            "l_acc": l_acc, "l_pen": l_pen}
+
+
+def body_points(J: torch.Tensor) -> torch.Tensor:
+    """(..., 43, 3): the 22 joints and the midpoints of the 21 bones, a coarse sampling of the body."""
+    mid = 0.5 * (J[..., 1:, :] + J[..., list(PARENTS[1:]), :])
+    return torch.cat([J, mid], dim=-2)
+
+
+def penetration_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, occupancy: torch.Tensor, keep: torch.Tensor,
+                     margin_cells: int = 1) -> torch.Tensor:
+    """L_pen on (B, N, 22, 3) canonical joints: the squared excess of the predicted body points'
+    penalty (:func:`scenemi.model.scene_features.penetration_field`, metres into or near the
+    occupied cells) over the true body's at the same point, mean over the windows whose global
+    scene the network saw (``keep``), frames and points. Relative to the truth, so that a body
+    that sits or leans on furniture as the truth does pays nothing."""
+    sel = torch.as_tensor(keep, dtype=torch.bool, device=J_pred.device)
+    if not bool(sel.any()):
+        return J_pred.new_zeros(())
+    field = penetration_field(occupancy[sel.to(occupancy.device)].to(J_pred.device), margin_cells)
+    B = int(sel.sum())
+    p_pred = body_points(J_pred[sel]).reshape(B, -1, 3)
+    p_gt = body_points(J_gt[sel]).reshape(B, -1, 3)
+    excess = torch.relu(sample_field(field, p_pred) - sample_field(field, p_gt).detach())
+    return (excess ** 2).mean()
 
 
 def accel_loss(J_pred: torch.Tensor, J_gt: torch.Tensor) -> torch.Tensor:
@@ -487,15 +524,27 @@ def source_weights(sources: Sequence[str], balance: float) -> tuple[np.ndarray, 
 
 
 def batch_sampler(dataset, tcfg: TrainConfig, start_step: int) -> StepBatchSampler:
-    """The run's batches: epoch-wise permutations, or source-balanced draws (``balance_sources``),
-    which need a dataset that names each window's source (``window_sources()``)."""
-    if tcfg.balance_sources <= 0:
+    """The run's batches: epoch-wise permutations, or weighted draws: source-balanced
+    (``balance_sources``, which needs a dataset that names each window's source,
+    ``window_sources()``) and shortcut rooms drawn ``shortcut_boost`` times as often (a dataset
+    that names each window's room kind, ``window_room_kinds()``)."""
+    if tcfg.balance_sources <= 0 and tcfg.shortcut_boost == 1.0:
         return StepBatchSampler(len(dataset), tcfg.batch_size, tcfg.seed, start_step, tcfg.steps)
-    if not hasattr(dataset, "window_sources"):
-        raise ValueError("balance_sources needs a dataset that names each window's source (window_sources())")
-    w, shares = source_weights(dataset.window_sources(), tcfg.balance_sources)
-    log.info("source balance %.2f: %s", tcfg.balance_sources,
-             ", ".join(f"{k} {100 * v:.1f}% of draws" for k, v in shares.items()))
+    w = np.ones(len(dataset))
+    if tcfg.balance_sources > 0:
+        if not hasattr(dataset, "window_sources"):
+            raise ValueError("balance_sources needs a dataset that names each window's source (window_sources())")
+        w, shares = source_weights(dataset.window_sources(), tcfg.balance_sources)
+        log.info("source balance %.2f: %s", tcfg.balance_sources,
+                 ", ".join(f"{k} {100 * v:.1f}% of draws" for k, v in shares.items()))
+    if tcfg.shortcut_boost != 1.0:
+        if not hasattr(dataset, "window_room_kinds"):
+            raise ValueError("shortcut_boost needs a dataset that names each window's room kind (window_room_kinds())")
+        short = np.asarray([k == "shortcut" for k in dataset.window_room_kinds()])
+        if not short.any():
+            raise ValueError("shortcut_boost: no training window has a shortcut room")
+        w = w * np.where(short, tcfg.shortcut_boost, 1.0)
+        log.info("shortcut rooms: %d windows, %.1f%% of draws", int(short.sum()), 100 * w[short].sum() / w.sum())
     return WeightedStepBatchSampler(w, tcfg.batch_size, tcfg.seed, start_step, tcfg.steps)
 
 
@@ -603,7 +652,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     t_start = time.perf_counter()
     last = step0
     records: list[dict] = []
-    acc = {"loss": 0.0, "l_simple": 0.0, "l_joints": 0.0, "l_vel": 0.0, "l_foot": 0.0, "l_acc": 0.0}
+    acc = {"loss": 0.0, "l_simple": 0.0, "l_joints": 0.0, "l_vel": 0.0, "l_foot": 0.0, "l_acc": 0.0, "l_pen": 0.0}
     n_acc, t_last = 0, time.perf_counter()
     bar = tqdm(total=tcfg.steps, initial=step0, disable=not progress, desc="train", unit="step", dynamic_ncols=True)
     net.train()

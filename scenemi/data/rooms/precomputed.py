@@ -120,6 +120,12 @@ class PrecomputedRooms:
         d = self.specs.get(int(seed))
         return None if d is None else RoomSpec.from_json(d)
 
+    def kind(self, seed: int) -> str | None:
+        """The kind of the room of the window with this seed (``"around"``, ``"shortcut"``), None
+        where it has none."""
+        d = self.specs.get(int(seed))
+        return None if d is None else str(d.get("kind", "around"))
+
     def __call__(self, window, seed):
         spec = self.spec(seed)
         return None if spec is None else spec.scene(self.library)
