@@ -10,6 +10,8 @@
 # BATCH: default 128 on a GPU. OUT gets model.safetensors (EMA weights), checkpoint.pt (resumable:
 # run again with the same OUT to continue the chunk), log.jsonl and train.log. A run of
 # OUT/checkpoint.pt continues where it stopped, with its own settings. DEVICE=cpu runs it here.
+# ROOMS=rooms.jsonl (scripts/build_rooms.py) reads rooms placed beforehand, shortcut rooms drawn
+# SHORTCUT_BOOST times as often (default 5); LAMBDA_PEN sets the scene-penetration loss (default 0).
 set -euo pipefail
 CORPUS=$1; FURNITURE=$2; OUT=$3; MINUTES=$4; CONFIG=${5:-cpu}; BATCH=${6:-128}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
@@ -20,12 +22,15 @@ if [ ! -f "$CORPUS/corpus.json" ]; then
   CORPUS=$OUT/corpus
 fi
 ARGS=(--out "$OUT" --max-minutes "$MINUTES" --device "${DEVICE:-cuda}")
-if [ "$FURNITURE" != "-" ]; then ARGS+=(--furniture "$FURNITURE" --room-fraction 0.3); fi
+if [ "$FURNITURE" != "-" ]; then
+  ARGS+=(--furniture "$FURNITURE" --room-fraction 0.3)
+  if [ -n "${ROOMS:-}" ]; then ARGS+=(--rooms "$ROOMS" --shortcut-boost "${SHORTCUT_BOOST:-5}"); fi
+fi
 if [ -f "$OUT/checkpoint.pt" ]; then
   ARGS+=(--resume "$OUT/checkpoint.pt")
 else
   ARGS+=(--config "$CONFIG" --steps 200000 --batch-size "$BATCH" --lr 3e-4 --warmup-steps 500
-         --aug-bones 0.1 0.05 --aug-speed 0.8 1.25)
+         --aug-bones 0.1 0.05 --aug-speed 0.8 1.25 --lambda-pen "${LAMBDA_PEN:-0}")
 fi
 "$PY" "$HERE/scripts/train_corpus.py" "$CORPUS" "${ARGS[@]}" > "$OUT/train.log" 2>&1
 ls -la "$OUT"
