@@ -4,7 +4,7 @@
         [--furniture FURNITURE_DIR] [--room-fraction 0.5] [--resume runs/cpu/checkpoint.pt]
         [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors] [--max-minutes M]
         [--aug-bones 0.1 0.05] [--aug-speed 0.8 1.25] [--rooms ROOMS.jsonl] [--balance-sources 0.5]
-        [--lambda-pen 20] [--shortcut-boost 5]
+        [--lambda-pen 20] [--shortcut-boost 5] [--short-clips 30]
 
 A chunk: ``--max-minutes`` stops the run with a resumable ``checkpoint.pt`` (and the EMA weights
 exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly.
@@ -61,6 +61,9 @@ def main() -> None:
                          "furniture beyond the truth's; 0: off, as in the presets)")
     ap.add_argument("--shortcut-boost", type=float,
                     help="with --rooms: draw the windows whose room is a shortcut room this many times as often")
+    ap.add_argument("--short-clips", type=int, metavar="MIN_FRAMES",
+                    help="train on clips shorter than a window too, from this many frames: one window each, "
+                         "held at its last pose, the losses on its real frames only (HDM05's takes are mostly 1-4 s)")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--device")
     args = ap.parse_args()
@@ -87,7 +90,8 @@ def main() -> None:
     # key masks, noise and diffusion steps are drawn afresh every step anyway; so the scenes need
     # not be kept: each holds an open3d RaycastingScene, and with every room of 211 steps alive
     # (some 1,700) open3d segfaulted in that constructor
-    ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=64)
+    ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=64,
+                       min_frames=args.short_clips)
     stats = None if (args.resume or args.init) else corpus_stats(args.corpus)
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                               save_every=args.save_every, lambda_foot=args.lambda_foot,

@@ -54,6 +54,41 @@ def test_dataset_windows_and_canonical_frame():
         MotionWindowDataset([m])
 
 
+def test_short_clips_are_held_and_their_hold_is_not_a_target(tmp_path):
+    from scenemi.core.features import SL_JOINTS
+    from scenemi.model.train import _difference_loss, _frame_mean, foot_contact_loss
+
+    motions = [synthetic_motion(121, seed=0), synthetic_motion(60, seed=2), synthetic_motion(20, seed=3)]
+    assert len(MotionWindowDataset(motions)) == 1                   # skipped by default
+    ds = MotionWindowDataset(motions, min_frames=30)
+    assert ds.index == [(0, 0), (1, 0)] and [ds.n_valid(i) for i in range(2)] == [121, 60]   # 20 < 30
+    it = ds[1]
+    assert it["x"].shape == (121, 201) and int(it["n_valid"]) == 60 and int(it["n_ext"]) == 60
+    J = it["x"][:, SL_JOINTS]
+    np.testing.assert_allclose(J[60:], np.broadcast_to(J[59], J[60:].shape), atol=1e-6)   # held at its last pose
+    # the same window's real frames as a full dataset would cut them
+    full = MotionWindowDataset([synthetic_motion(60, seed=2)], window=60)[0]["x"]
+    np.testing.assert_allclose(it["x"][:60, SL_JOINTS], full[:, SL_JOINTS], atol=1e-5)
+    assert int(collate([ds[0], it])["n_valid"][0]) == 121
+    # the losses see only the real frames: what the prediction does in the hold costs nothing
+    g = torch.Generator().manual_seed(0)
+    gt = torch.randn(2, 121, 22, 3, generator=g) * 0.1
+    valid = torch.arange(121)[None] < torch.tensor([121, 60])[:, None]
+    pred = gt + 0.01 * torch.randn(gt.shape, generator=g)
+    wild = pred.clone()
+    wild[1, 60:] += 5.0
+    for f in (lambda a: _frame_mean(((a - gt) ** 2).sum(-1), valid), lambda a: _difference_loss(a, gt, 1, valid),
+              lambda a: _difference_loss(a, gt, 2, valid), lambda a: foot_contact_loss(a, gt, 1 / 30, valid)):
+        assert float(f(wild)) == pytest.approx(float(f(pred)), rel=1e-6)
+    assert float(_frame_mean(((wild - gt) ** 2).sum(-1), None)) > 10 * float(_frame_mean(((pred - gt) ** 2).sum(-1), None))
+    # and a run trains on them
+    tc = TRAIN_PRESETS["tiny"].replace(steps=3, batch_size=2, aug_speed_min=0.8, aug_speed_max=1.25)
+    out = train(ds, "tiny", tc, tmp_path, progress=False, device="cpu")
+    assert np.isfinite([r["loss"] for r in out["records"]]).all()
+    with pytest.raises(ValueError, match="min_frames"):
+        MotionWindowDataset(motions, min_frames=500)
+
+
 def test_stats_are_floored():
     ds = MotionWindowDataset([synthetic_motion(121, seed=0, amplitude=0.0)])
     st = compute_stats(ds)

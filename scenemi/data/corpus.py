@@ -21,8 +21,10 @@ under ``train/`` it is train or val by the hash: HDM05's actor split). Every win
 the clip's split. The split of the reference corpus is written down in ``assets/corpus_split.json``.
 
 **Short clips** (fewer frames than a window) stay in the corpus, flagged ``"short": true``; the
-window datasets *skip* them (no padding: the losses have no per-frame mask, and a padded tail
-would teach the model frozen poses). ``corpus.json`` counts them per split.
+window datasets skip them unless asked (``min_frames``): then a clip of at least that many frames
+gives one window held at its last pose, with its last real frame and the hold given as keys and
+the losses counting only its real frames (a frozen tail is never a target).
+``corpus.json`` counts them per split.
 
 **Windows** (:class:`CorpusWindows`): a :class:`scenemi.model.train.MotionWindowDataset` over the clips
 of a split, plus their left/right mirror images (the whole clip mirrored with
@@ -71,7 +73,8 @@ LICENCES = {
     "hdm05": "HDM05 terms of use (cite Mueller et al., Documentation Mocap Database HDM05, CG-2007-2)",
 }
 UNKNOWN_LICENCE = "see the dataset's licence"
-SHORT_POLICY = "skipped: clips shorter than a window give no window (no padding)"
+SHORT_POLICY = ("skipped by default: clips shorter than a window give no window, unless the window dataset's "
+                "min_frames holds them at their last pose (losses on their real frames only)")
 #: folder names that carry a dataset's own split
 _OWN_SPLIT = {"train": "train", "training": "train", "val": "val", "validation": "val", "test": "test"}
 _MOTION_EXT = {".bvh", ".amc"}
@@ -497,15 +500,16 @@ class CorpusWindows(MotionWindowDataset):
             must be deterministic in its seed). None: no scene (c_g dropped, zero BPS).
         cache: keep computed items in memory (about 0.25 MB a window, so off by default: the
             reference corpus's 2,418 train windows would hold 0.6 GB).
-        body, signed: as :class:`MotionWindowDataset`.
+        body, signed, min_frames: as :class:`MotionWindowDataset`.
 
-    Clips shorter than a window give no window. ``window_info(i)`` tells which clip, start and
+    Clips shorter than a window give no window, unless ``min_frames``. ``window_info(i)`` tells which clip, start and
     mirror an item comes from.
     """
 
     def __init__(self, out_dir, split="train", window: int | None = None, stride: int | None = None,
                  mirror: bool | None = None, scene_fn: Callable[[Motion, int], Scene | None] | None = None,
-                 scene_cache: int = 256, cache: bool = False, body=None, signed: bool | None = None):
+                 scene_cache: int = 256, cache: bool = False, body=None, signed: bool | None = None,
+                 min_frames: int | None = None):
         info = read_corpus(out_dir)
         params = info.get("params", {})
         window = int(params.get("window", 121) if window is None else window)
@@ -525,7 +529,7 @@ class CorpusWindows(MotionWindowDataset):
                 motions.append(Motion(L, tr, sk, m.fps, m.valid.copy(), {**m.meta, "mirrored": True}))
                 self._keys.append((cid, True))
         super().__init__(motions, None, window, stride, cache=cache, body=body, signed=signed,
-                         fps=float(params.get("fps", 30.0)))
+                         fps=float(params.get("fps", 30.0)), min_frames=min_frames)
         self.scene_fn = scene_fn
         self.scene_cache = int(scene_cache)
         self._scenes: OrderedDict[tuple, Scene | None] = OrderedDict()

@@ -151,6 +151,8 @@ def augment_batch(batch: dict, g: torch.Generator, cfg: AugmentConfig) -> dict:
     speed = torch.exp(log_lo + (log_hi - log_lo) * torch.rand(B, generator=g))
     no_scene = ~batch["has_scene"].cpu().bool()     # a scene's grid and BPS fit the body as it is
     warp = (torch.rand(B, generator=g) < cfg.p_time_warp) & no_scene
+    if "n_valid" in batch:                          # a held short clip would be stretched, not warped
+        warp &= batch["n_valid"].cpu() >= N
     factors = bone_factors(B, g, cfg)
     factors[~no_scene] = 1.0
     out = dict(batch)

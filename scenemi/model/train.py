@@ -14,7 +14,10 @@ bps             (N, 64, 3) f32    BPS offsets at *every* frame (the key mask zer
 has_scene       () bool           False: no geometry, c_g is always dropped and bps is zero
 x_ext           (N + 30, 201) f32 the window and the frames after it (for time warping,
                                   :mod:`scenemi.model.augment`), the last real one repeated
-n_ext           () int64          how many frames of x_ext are real (>= N)
+n_ext           () int64          how many frames of x_ext are real (>= N, or n_valid)
+n_valid         () int64          how many frames of x are real: N, or fewer for a window of a
+                                  short clip held at its last pose (``min_frames``); the losses
+                                  count the real frames only
 ==============  ================  =========================================================
 
 :class:`MotionWindowDataset` cuts 121-frame windows out of :class:`~scenemi.core.motion.Motion`
@@ -90,7 +93,7 @@ from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, PARENTS
 
 log = logging.getLogger("scenemi")
 
-ITEM_KEYS = ("x", "offsets", "shape", "occupancy", "bps", "has_scene", "x_ext", "n_ext")
+ITEM_KEYS = ("x", "offsets", "shape", "occupancy", "bps", "has_scene", "x_ext", "n_ext", "n_valid")
 
 
 # ----------------------------------------------------------------------------------- datasets
@@ -111,14 +114,19 @@ class MotionWindowDataset(WindowDataset):
 
     Args:
         motions: :class:`Motion` objects (world frame, 30 fps). Windows with an invalid frame and
-            motions shorter than a window are skipped.
+            motions shorter than a window are skipped, unless ``min_frames``:
+        min_frames: a motion of at least this many frames but fewer than ``window`` (all valid)
+            gives one window, held at its last pose to the window's length; its item's ``n_valid``
+            says how many frames are real, and the losses count only those. Short clips are most
+            of some sources (HDM05's cut takes: a median of 48 frames), and what they hold is
+            otherwise never trained on. None: skipped.
         scenes: None, one :class:`Scene` for all motions, or one Scene-or-None per motion.
         cache: keep the computed items in memory (about 0.3 MB a window).
         signed: passed to :func:`scenemi.model.scene_features.occupancy_grid`.
     """
 
     def __init__(self, motions, scenes=None, window: int = 121, stride: int = 30, cache: bool = True,
-                 body=None, signed: bool | None = None, fps: float = 30.0):
+                 body=None, signed: bool | None = None, fps: float = 30.0, min_frames: int | None = None):
         self.motions = list(motions)
         if not self.motions:
             raise InputError(None, "no motions to build a dataset from")
@@ -131,9 +139,13 @@ class MotionWindowDataset(WindowDataset):
         self.window, self.stride = int(window), int(stride)
         if self.window < 2 or self.stride < 1:
             raise ValueError(f"window must be >= 2 and stride >= 1, got {window}, {stride}")
+        if min_frames is not None and not 2 <= int(min_frames) <= self.window:
+            raise ValueError(f"min_frames must be within [2, window = {self.window}], got {min_frames}")
+        self.min_frames = None if min_frames is None else int(min_frames)
         self.signed, self._body, self.cache = signed, body, cache
         self._cache: dict[int, dict] = {}
         self.index: list[tuple[int, int]] = []
+        self._n_valid: dict[int, int] = {}          # index position -> real frames, short windows only
         skipped = 0
         for mi, m in enumerate(self.motions):
             if not isinstance(m, Motion):
@@ -141,6 +153,13 @@ class MotionWindowDataset(WindowDataset):
             if abs(m.fps - fps) > 1e-3 * fps:
                 raise InputError(m.meta.get("source"), f"motion {mi} is at {m.fps:g} fps; SceneMI windows are at {fps:g} fps")
             n = len(m)
+            if self.min_frames is not None and self.min_frames <= n < self.window:
+                if m.valid.all():
+                    self._n_valid[len(self.index)] = n
+                    self.index.append((mi, 0))
+                else:
+                    skipped += 1
+                continue
             starts = list(range(0, n - self.window + 1, self.stride))
             if n >= self.window and starts[-1] != n - self.window:
                 starts.append(n - self.window)          # the tail too
@@ -157,6 +176,10 @@ class MotionWindowDataset(WindowDataset):
     def __len__(self) -> int:
         return len(self.index)
 
+    def n_valid(self, i: int) -> int:
+        """The real frames of window ``i``: ``window``, or fewer for a held short clip."""
+        return self._n_valid.get(i, self.window)
+
     @property
     def body(self):
         if self._body is None:
@@ -170,14 +193,16 @@ class MotionWindowDataset(WindowDataset):
             return self._cache[i]
         mi, s = self.index[i]
         m, scene = self.motions[mi], self.scenes[mi]
-        sl = slice(s, s + self.window)
-        L, tr, J = m.local_rotmats[sl], m.transl[sl], m.joints[sl]
+        nv = self.n_valid(i)
+        hold = np.minimum(np.arange(self.window), nv - 1) + s      # a short clip held at its last pose
+        L, tr, J = m.local_rotmats[hold], m.transl[hold], m.joints[hold]
         (Lc, trc, Jc), (R, t) = canonicalize(L, tr, J, frame=0)
         has = scene_has_geometry(scene)
         x = encode(Lc, trc, Jc).astype(np.float32)
-        # the frames after the window, in its canonical frame, up to the first invalid one
+        # the frames after the window, in its canonical frame, up to the first invalid one (none
+        # for a held short clip: time warping would stretch it)
         e = s + self.window
-        more = m.valid[e:e + EXTRA_FRAMES]
+        more = m.valid[e:e + EXTRA_FRAMES] if nv == self.window else np.zeros(0, bool)
         n_more = int(np.argmin(more)) if not more.all() else len(more)
         ext = encode(*apply_transform(R, t, m.local_rotmats[e:e + n_more], m.transl[e:e + n_more],
                                       m.joints[e:e + n_more])).astype(np.float32)
@@ -185,7 +210,8 @@ class MotionWindowDataset(WindowDataset):
         item = {
             "x": x_ext[:self.window],          # a view: the cache holds the window's frames once
             "x_ext": x_ext,
-            "n_ext": np.int64(self.window + n_more),
+            "n_ext": np.int64(nv + n_more),
+            "n_valid": np.int64(nv),
             "offsets": m.skeleton.offsets.astype(np.float32),
             "shape": shape_feature(m.skeleton).astype(np.float32),
             "occupancy": occupancy_grid(scene, R, t, signed=self.signed),
@@ -377,6 +403,13 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
     eps = torch.randn(B, N, FEATURE_DIM, generator=g).to(dev)
     x_t = schedule.q_sample(x0, t, eps)                                                    # 1.
     mask = sample_key_masks(B, N, g, tcfg).to(dev)                                         # 2.
+    valid = None
+    if "n_valid" in batch and bool((batch["n_valid"] < N).any()):
+        # a held short clip: its last real frame and the hold after it are keys, as they are the truth
+        valid = torch.arange(N, device=dev)[None] < batch["n_valid"].to(dev)[:, None]     # (B, N)
+        short = torch.nonzero(batch["n_valid"].to(dev) < N).flatten()
+        mask = mask | ~valid
+        mask[short, batch["n_valid"].to(dev)[short] - 1] = True
     if cfg.noise_aware:                                                                    # 3.
         level = torch.rand(B, generator=g) * tcfg.noise_max
         keys = stats.normalise(perturb_keys(x_raw, batch["offsets"].float(), level.to(dev), g))
@@ -392,15 +425,15 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
         scene_emb = net.encode_scene(batch["occupancy"])
         pred = net(x_in, t, mask, bps, batch["shape"].float(), scene_emb, keep.float())
     pred = pred.float()
-    l_simple = ((pred - x0) ** 2).mean()                                                  # 6.
+    l_simple = _frame_mean((pred - x0) ** 2, valid)                                      # 6.
     J_pred = fk_joints(stats.denormalise(pred), batch["offsets"].float())
     J_gt = x_raw[..., SL_JOINTS].reshape(B, N, NUM_JOINTS, 3)
-    l_joints = ((J_pred - J_gt) ** 2).sum(-1).mean()
-    l_vel = _difference_loss(J_pred, J_gt, 1)
-    l_foot = foot_contact_loss(J_pred, J_gt, 1.0 / net.cfg.fps)
-    l_acc = accel_loss(J_pred, J_gt)
-    l_pen = (penetration_loss(J_pred, J_gt, batch["occupancy"], keep, tcfg.pen_margin_cells) if tcfg.lambda_pen > 0
-             else J_pred.new_zeros(()))
+    l_joints = _frame_mean(((J_pred - J_gt) ** 2).sum(-1), valid)
+    l_vel = _difference_loss(J_pred, J_gt, 1, valid)
+    l_foot = foot_contact_loss(J_pred, J_gt, 1.0 / net.cfg.fps, valid)
+    l_acc = accel_loss(J_pred, J_gt, valid)
+    l_pen = (penetration_loss(J_pred, J_gt, batch["occupancy"], keep, tcfg.pen_margin_cells, valid)
+             if tcfg.lambda_pen > 0 else J_pred.new_zeros(()))
     loss = (l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel + tcfg.lambda_foot * l_foot
             + tcfg.lambda_acc * l_acc + tcfg.lambda_pen * l_pen)
     return {"loss": loss, "l_simple": l_simple, "l_joints": l_joints, "l_vel": l_vel, "l_foot": l_foot,
@@ -414,7 +447,7 @@ def body_points(J: torch.Tensor) -> torch.Tensor:
 
 
 def penetration_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, occupancy: torch.Tensor, keep: torch.Tensor,
-                     margin_cells: int = 1) -> torch.Tensor:
+                     margin_cells: int = 1, valid: torch.Tensor | None = None) -> torch.Tensor:
     """L_pen on (B, N, 22, 3) canonical joints: the squared excess of the predicted body points'
     penalty (:func:`scenemi.model.scene_features.penetration_field`, metres into or near the
     occupied cells) over the true body's at the same point, mean over the windows whose global
@@ -425,26 +458,49 @@ def penetration_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, occupancy: torch.
         return J_pred.new_zeros(())
     field = penetration_field(occupancy[sel.to(occupancy.device)].to(J_pred.device), margin_cells)
     B = int(sel.sum())
+    N = J_pred.shape[1]
     p_pred = body_points(J_pred[sel]).reshape(B, -1, 3)
     p_gt = body_points(J_gt[sel]).reshape(B, -1, 3)
     excess = torch.relu(sample_field(field, p_pred) - sample_field(field, p_gt).detach())
-    return (excess ** 2).mean()
+    return _frame_mean((excess ** 2).reshape(B, N, -1), None if valid is None else valid[sel])
 
 
-def accel_loss(J_pred: torch.Tensor, J_gt: torch.Tensor) -> torch.Tensor:
+def _frame_mean(v: torch.Tensor, valid: torch.Tensor | None) -> torch.Tensor:
+    """Mean of ``v`` (B, N, ...) over its real frames (``valid`` (B, N) bool; None: all)."""
+    if valid is None:
+        return v.mean()
+    w = valid.to(v.dtype).reshape(valid.shape + (1,) * (v.ndim - 2))
+    per_frame = v[0, 0].numel()
+    return (v * w).sum() / (w.sum() * per_frame).clamp_min(1.0)
+
+
+def _valid_steps(valid: torch.Tensor | None, order: int) -> torch.Tensor | None:
+    """(B, N - order) bool: the differences of ``order`` whose frames are all real."""
+    if valid is None:
+        return None
+    out = valid[:, order:]
+    for k in range(order):
+        out = out & valid[:, k:valid.shape[1] - order + k]
+    return out
+
+
+def accel_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, valid: torch.Tensor | None = None) -> torch.Tensor:
     """L_acc on (B, N, 22, 3) joints: squared error of the second differences along time (m per
     frame^2), mean over frames and joints. It matches the truth's acceleration rather than
     minimising it, so it penalises jitter without rewarding a glide."""
-    return _difference_loss(J_pred, J_gt, 2)
+    return _difference_loss(J_pred, J_gt, 2, valid)
 
 
-def _difference_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, order: int) -> torch.Tensor:
+def _difference_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, order: int,
+                     valid: torch.Tensor | None = None) -> torch.Tensor:
     """Squared distance of the ``order``-th differences along time (dim 1), summed over x, y, z,
     mean over the rest: order 1 is L_vel, 2 is L_acc."""
-    return ((torch.diff(J_pred, n=order, dim=1) - torch.diff(J_gt, n=order, dim=1)) ** 2).sum(-1).mean()
+    d2 = ((torch.diff(J_pred, n=order, dim=1) - torch.diff(J_gt, n=order, dim=1)) ** 2).sum(-1)
+    return _frame_mean(d2, _valid_steps(valid, order))
 
 
-def foot_contact_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, dt: float) -> torch.Tensor:
+def foot_contact_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, dt: float,
+                      valid: torch.Tensor | None = None) -> torch.Tensor:
     """MDM's L_foot on (B, N, 22, 3) joints: squared displacement of the predicted ankle and toe
     of each foot over the steps where the true foot is planted (toe low in both frames and slow)."""
     toe_gt = J_gt[:, :, list(FOOT_JOINTS)]                                             # (B, N, 2, 3)
@@ -453,7 +509,7 @@ def foot_contact_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, dt: float) -> to
     planted = (low[:, 1:] & low[:, :-1] & slow).to(J_pred.dtype)                          # (B, N-1, 2)
     foot = J_pred[:, :, list(ANKLE_JOINTS) + list(FOOT_JOINTS)]                           # ankles, toes
     d2 = ((foot[:, 1:] - foot[:, :-1]) ** 2).sum(-1)                                      # (B, N-1, 4)
-    return (d2 * planted.repeat(1, 1, 2)).mean()
+    return _frame_mean(d2 * planted.repeat(1, 1, 2), _valid_steps(valid, 1))
 
 
 # ----------------------------------------------------------------------------------- loop
