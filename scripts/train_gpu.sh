@@ -11,7 +11,8 @@
 # run again with the same OUT to continue the chunk), log.jsonl and train.log. A run of
 # OUT/checkpoint.pt continues where it stopped, with its own settings. DEVICE=cpu runs it here.
 # ROOMS=rooms.jsonl (scripts/build_rooms.py) reads rooms placed beforehand, shortcut rooms drawn
-# SHORTCUT_BOOST times as often (default 5); LAMBDA_PEN sets the scene-penetration loss (default 0).
+# SHORTCUT_BOOST times as often (default 5); LAMBDA_PEN sets the scene-penetration loss (default 0);
+# SHORT_CLIPS=30 trains on clips shorter than a window too (held at their last pose).
 set -euo pipefail
 CORPUS=$1; FURNITURE=$2; OUT=$3; MINUTES=$4; CONFIG=${5:-cpu}; BATCH=${6:-128}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
@@ -31,6 +32,7 @@ if [ -f "$OUT/checkpoint.pt" ]; then
 else
   ARGS+=(--config "$CONFIG" --steps 200000 --batch-size "$BATCH" --lr 3e-4 --warmup-steps 500
          --aug-bones 0.1 0.05 --aug-speed 0.8 1.25 --lambda-pen "${LAMBDA_PEN:-0}")
+  if [ -n "${SHORT_CLIPS:-}" ]; then ARGS+=(--short-clips "$SHORT_CLIPS"); fi
 fi
 "$PY" "$HERE/scripts/train_corpus.py" "$CORPUS" "${ARGS[@]}" > "$OUT/train.log" 2>&1
 ls -la "$OUT"
