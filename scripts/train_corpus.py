@@ -7,7 +7,8 @@
         [--lambda-pen 20] [--shortcut-boost 5] [--short-clips 30]
 
 A chunk: ``--max-minutes`` stops the run with a resumable ``checkpoint.pt`` (and the EMA weights
-exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly.
+exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly, given
+the same windows: repeat the dataset's options (``--rooms``, ``--furniture``, ``--short-clips``).
 
 With ``--furniture`` a ``--room-fraction`` of the training windows (chosen by their seed, so the
 same windows every epoch) get a deterministic synthetic room from ``scenemi.data.rooms``; the others

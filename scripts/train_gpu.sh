@@ -32,7 +32,8 @@ if [ -f "$OUT/checkpoint.pt" ]; then
 else
   ARGS+=(--config "$CONFIG" --steps 200000 --batch-size "$BATCH" --lr 3e-4 --warmup-steps 500
          --aug-bones 0.1 0.05 --aug-speed 0.8 1.25 --lambda-pen "${LAMBDA_PEN:-0}")
-  if [ -n "${SHORT_CLIPS:-}" ]; then ARGS+=(--short-clips "$SHORT_CLIPS"); fi
 fi
+# the dataset's own options, on a fresh run and a resumed one alike (a resumed run must see the same windows)
+if [ -n "${SHORT_CLIPS:-}" ]; then ARGS+=(--short-clips "$SHORT_CLIPS"); fi
 "$PY" "$HERE/scripts/train_corpus.py" "$CORPUS" "${ARGS[@]}" > "$OUT/train.log" 2>&1
 ls -la "$OUT"
