@@ -326,6 +326,10 @@ def test_resume_continues_exactly(tmp_path, clip, augmented):
         torch.testing.assert_close(a["ema"][k], b["ema"][k], rtol=0, atol=0)
     with pytest.raises(InputError, match=r"checkpoint.pt: checkpoint configuration does not match the requested one: .*base_width"):
         train(ds, "cpu", tc.replace(steps=8), tmp_path / "b", resume=tmp_path / "b" / "checkpoint.pt", progress=False)
+    other = MotionWindowDataset([clip, synthetic_motion(170, seed=9)], stride=20)    # not the run's windows
+    with pytest.raises(InputError, match=rf"trained on {len(ds)} windows, this dataset has {len(other)}"):
+        train(other, None, tc.replace(steps=8), tmp_path / "b", resume=tmp_path / "b" / "checkpoint.pt",
+              progress=False, device="cpu")
 
 
 def test_init_starts_from_weights(tmp_path, clip):

@@ -666,6 +666,10 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
         history = prior_stages(ck)
         if ck.get("optimizer") is None:
             raise InputError(resume, "checkpoint has no optimizer state (an inference export?); it can not be resumed")
+        had = (ck.get("extra") or {}).get("windows")
+        if had is not None and int(had) != len(dataset):
+            raise InputError(resume, f"the run trained on {int(had)} windows, this dataset has {len(dataset)}: resume it "
+                                     "with the same data and dataset options (rooms, short clips)")
     else:
         if model_config is None:
             raise ValueError("model_config is required unless resuming")
@@ -703,7 +707,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     def save(step):
         save_checkpoint(ckpt_path, model_config=cfg, stats=stats, model_state=net.state_dict(),
                         ema_state=ema.net.state_dict(), optimizer_state=opt.state_dict(), step=step,
-                        train_config=tcfg.to_dict(), extra={"history": history})
+                        train_config=tcfg.to_dict(), extra={"history": history, "windows": len(dataset)})
 
     t_start = time.perf_counter()
     last = step0
