@@ -136,7 +136,7 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
 
 
 def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body, seeds=None,
-                eta=None, t_star=None) -> list[Motion]:
+                eta=None, t_star=None, collision_guidance: float = 0.0) -> list[Motion]:
     """Raw SceneMI samples (no foot lock) of every window, batched (window i seeded with seeds[i],
     default i: the same result as one by one)."""
     from scenemi.model.sampler import inbetween_many, prepare_keys
@@ -144,7 +144,7 @@ def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int
     seeds = range(len(kins)) if seeds is None else seeds
     seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=int(i)) for i, k, s in zip(seeds, kins, scenes)]
     return inbetween_many(seqs, bundle, steps=steps, body=body, seam_smoothing=False, foot_lock=False, eta=eta,
-                          t_star=t_star)
+                          t_star=t_star, collision_guidance=collision_guidance)
 
 
 def post_processed(motions):
@@ -311,6 +311,9 @@ def main() -> None:
                                                                      "ancestral DDPM; 0: deterministic DDIM)")
     ap.add_argument("--t-star", type=int, help="T*: keys imputed while t >= T* (default: the model's)")
     ap.add_argument("--settings", default=",".join(SETTINGS))
+    ap.add_argument("--collision-guidance", type=float, default=0.0, metavar="ETA",
+                    help="with --furniture: also SceneMI with collision guidance of this step (the sampler's step "
+                         "2b), as the row scenemi_collision_guidance")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--figures", type=Path, help="write one PNG per setting (the first window) into this folder")
     ap.add_argument("--figure-window", type=int, default=0, help="which window the figures show")
@@ -386,6 +389,12 @@ def main() -> None:
             raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body, t_star=args.t_star)
             timings[f"{name}/scene"] = time.perf_counter() - t0
             runs["scenemi"], runs["scenemi_raw"] = post_processed(raw), raw
+            if args.collision_guidance > 0:
+                t0 = time.perf_counter()
+                raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body, t_star=args.t_star,
+                                  collision_guidance=args.collision_guidance)
+                timings[f"{name}/scene_collision_guidance"] = time.perf_counter() - t0
+                runs["scenemi_collision_guidance"] = post_processed(raw)
         if nfull:
             main_run = "scenemi" if rooms else "scenemi_no_scene"
             t0 = time.perf_counter()

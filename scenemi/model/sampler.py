@@ -11,6 +11,14 @@ windows, for each time step t of the (respaced) schedule, descending:
    x0_hat = w D(x_t', t, m, c_l', b, c_g) + (1 - w) D(x_t', t, m, c_l', b, {}); both passes see
    the keys and the BPS; they run as one batch; the ViT embedding of c_g is computed once per
    window, before the loop. Windows without scene geometry run the unconditional pass only.
+   2b. Collision guidance (``collision_guidance`` eta_c > 0; not in the paper, off by default): one
+   gradient step on x0_hat's rotations and root path against the body's reach into the window's
+   own occupancy grid, x0_hat -= eta_c (1 - m) grad_x E, with E = sum over frames of the mean over
+   the 22 joints and 21 bone midpoints of P(p)^2 and P the penalty field of
+   :func:`scenemi.model.scene_features.penetration_field` (the one the training loss uses),
+   taken in raw feature units, so that eta_c = 1 moves a frame whose points are all 10 cm deep by
+   about 20 cm of root; key frames stay. Spatial guidance as in GMD / OmniControl: it acts where
+   the network ignores the scene.
 3. The DDIM-style step of :class:`scenemi.model.diffusion.DDIMSampler` (eta = 0: DDIM; 1000 steps and
    eta = 1: the paper's ancestral DDPM sampler).
 4. After the last step the keys that are still imputed at t = 0 (all of them when T* = 0, the
@@ -84,10 +92,12 @@ class WindowBatch:
     shape: torch.Tensor       # (B, 7)
     occupancy: torch.Tensor   # (B, 24, 48, 48)
     has_scene: torch.Tensor   # (B,) bool
+    offsets: torch.Tensor | None = None   # (B, 22, 3) rest offsets, for collision guidance (FK)
 
     def to(self, device) -> "WindowBatch":
         return WindowBatch(*(getattr(self, f).to(device) for f in
-                             ("keys", "mask", "bps", "shape", "occupancy", "has_scene")))
+                             ("keys", "mask", "bps", "shape", "occupancy", "has_scene")),
+                           None if self.offsets is None else self.offsets.to(device))
 
 
 def guided_x0(net, x_in, t, wb: WindowBatch, scene_emb, guidance: float) -> torch.Tensor:
@@ -107,6 +117,24 @@ def guided_x0(net, x_in, t, wb: WindowBatch, scene_emb, guidance: float) -> torc
     return x0
 
 
+def push_out_of_scene(x0: torch.Tensor, stats, offsets: torch.Tensor, field: torch.Tensor, free: torch.Tensor,
+                      weight: float) -> torch.Tensor:
+    """Step 2b: x0 (b, N, 201) normalised, moved by ``weight`` x the gradient of the body's reach
+    into ``field`` (b, 24, 48, 48) in raw feature units, on the ``free`` (b, N) frames only."""
+    from scenemi.model.scene_features import sample_field
+    from scenemi.model.train import body_points, fk_joints
+
+    with torch.enable_grad():
+        raw = stats.denormalise(x0.detach().float()).requires_grad_(True)
+        P = body_points(fk_joints(raw, offsets.float()))                              # (b, N, 43, 3)
+        b, N = P.shape[:2]
+        pen = sample_field(field, P.reshape(b, -1, 3)).reshape(b, N, -1)
+        energy = (pen ** 2).mean(-1).sum()
+        (grad,) = torch.autograd.grad(energy, raw)
+    raw = raw.detach() - weight * grad * free[..., None].to(grad.dtype)
+    return stats.normalise(raw).to(x0.dtype)
+
+
 def _randn(generators, shape, device):
     return torch.stack([torch.randn(shape, generator=g) for g in generators]).to(device)
 
@@ -114,7 +142,8 @@ def _randn(generators, shape, device):
 @torch.no_grad()
 def sample_windows(bundle: ModelBundle, wb: WindowBatch, *, steps: int = 100, guidance: float = 2.5,
                    t_star: int | None = None, eta: float | None = None, generators=None, seed: int = 0,
-                   pin_ends: bool | None = None, progress: bool = False) -> torch.Tensor:
+                   pin_ends: bool | None = None, progress: bool = False,
+                   collision_guidance: float = 0.0) -> torch.Tensor:
     """Denoise B windows; returns normalised x0 (B, N, 201) on the model's device."""
     cfg, net = bundle.config, bundle.net
     dev = bundle.device
@@ -130,6 +159,14 @@ def sample_windows(bundle: ModelBundle, wb: WindowBatch, *, steps: int = 100, gu
     net.eval()
     x = _randn(generators, (N, FEATURE_DIM), dev)                                 # x_T ~ N(0, I)
     scene_emb = net.encode_scene(wb.occupancy.float())                           # once per window
+    push = None
+    if collision_guidance > 0 and bool(wb.has_scene.any()):
+        if wb.offsets is None:
+            raise ValueError("collision guidance needs the windows' skeleton offsets (WindowBatch.offsets)")
+        from scenemi.model.scene_features import penetration_field
+
+        idx = torch.nonzero(wb.has_scene).flatten()
+        push = (idx, penetration_field(wb.occupancy[idx]).to(dev), wb.offsets[idx], ~wb.mask[idx])
     it = sampler.timesteps
     if progress:
         from tqdm.auto import tqdm
@@ -140,6 +177,10 @@ def sample_windows(bundle: ModelBundle, wb: WindowBatch, *, steps: int = 100, gu
         imp = imputation_mask(wb.mask, tt, t_star, pin_ends)[..., None].to(x.dtype)         # 1.
         x_in = imp * wb.keys + (1 - imp) * x
         x0 = guided_x0(net, x_in, tt, wb, scene_emb, guidance)                             # 2.
+        if push is not None:                                                                # 2b.
+            idx, field, off, free = push
+            x0 = x0.clone()
+            x0[idx] = push_out_of_scene(x0[idx], bundle.stats, off, field, free, collision_guidance)
         noise = _randn(generators, (N, FEATURE_DIM), dev) if (sampler.eta > 0 and i + 1 < len(sampler)) else None
         x = sampler.step(x0, i, x_in, noise)                                                # 3.
     imp = imputation_mask(wb.mask, torch.zeros(B, dtype=torch.long, device=dev), t_star, pin_ends)[..., None].to(x.dtype)
@@ -379,7 +420,7 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                    t_star: int | None = None, eta: float | None = None, overlap: int = DEFAULT_OVERLAP,
                    device=None, body=None, progress: bool = False,
                    seam_smoothing: bool | SeamConfig = True,
-                   foot_lock: bool | FootLockConfig = True) -> list[Motion]:
+                   foot_lock: bool | FootLockConfig = True, collision_guidance: float = 0.0) -> list[Motion]:
     """In-between several key sequences, their k-th windows denoised together in one batch."""
     bundle = _resolve_model(model, device)
     cfg = bundle.config
@@ -391,6 +432,8 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
         raise InputError(None, f"t_star must be in [0, {T}), got {t_star}")
     if not math.isfinite(guidance) or guidance < 0:
         raise InputError(None, f"guidance must be a finite number >= 0, got {guidance}")
+    if not math.isfinite(collision_guidance) or collision_guidance < 0:
+        raise InputError(None, f"collision_guidance must be a finite number >= 0, got {collision_guidance}")
     pin_ends = cfg.pin_ends
     seams = _config(seam_smoothing, SeamConfig, SEAM_DEFAULT)
     lock = _config(foot_lock, FootLockConfig, FOOT_LOCK_DEFAULT)
@@ -417,9 +460,11 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
         ws = [st.window(k, bundle.stats) for st in active]
         wb = WindowBatch(torch.stack([w["keys"] for w in ws]), torch.stack([w["mask"] for w in ws]),
                          torch.stack([w["bps"] for w in ws]), torch.stack([w["shape"] for w in ws]),
-                         torch.stack([w["occ"] for w in ws]), torch.stack([w["has"] for w in ws]))
+                         torch.stack([w["occ"] for w in ws]), torch.stack([w["has"] for w in ws]),
+                         torch.stack([torch.from_numpy(st.seq.skeleton.offsets).float() for st in active]))
         x0 = sample_windows(bundle, wb, steps=steps, guidance=guidance, t_star=t_star_eff, eta=eta,
-                            generators=[st.gen for st in active], pin_ends=pin_ends, progress=progress)
+                            generators=[st.gen for st in active], pin_ends=pin_ends, progress=progress,
+                            collision_guidance=collision_guidance)
         x_raw = bundle.stats.denormalise(x0.float()).cpu().numpy()
         B, N = wb.mask.shape
         fin = imputation_mask(wb.mask, torch.zeros(B, dtype=torch.long), t_star_eff, pin_ends).numpy()
@@ -429,6 +474,7 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
     for st in states:
         seq = st.seq
         meta = {"frame": "world", "producer": "scenemi.inbetween", "steps": int(steps), "guidance": float(guidance),
+                "collision_guidance": float(collision_guidance),
                 "t_star": t_star_eff, "eta": (1.0 if steps == T else 0.0) if eta is None else float(eta),
                 "seed": int(seq.seed), "windows": len(st.starts), "window_starts": st.starts,
                 "key_frames": np.flatnonzero(seq.key_mask).tolist(),
@@ -467,7 +513,7 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
               steps: int = 100, guidance: float = 2.5, t_star: int | None = None, eta: float | None = None,
               seed: int = 0, overlap: int = DEFAULT_OVERLAP, device=None, skeleton: Skeleton | None = None,
               body=None, progress: bool = False, seam_smoothing: bool | SeamConfig = True,
-              foot_lock: bool | FootLockConfig = True) -> Motion:
+              foot_lock: bool | FootLockConfig = True, collision_guidance: float = 0.0) -> Motion:
     """Scene-aware motion in-betweening (SceneMI) of key poses, any length, in the world frame.
 
     Args:
@@ -483,6 +529,8 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         steps: sampling steps (1000 = the full schedule); ``eta`` defaults to 0 (DDIM) for fewer
             steps and 1 (ancestral DDPM, the paper's sampler) for all 1000.
         guidance: classifier-free guidance scale w on the global scene (paper: 2.5).
+        collision_guidance: eta_c of the collision guidance (module doc, step 2b; 0: off, the
+            paper's sampler): pushes the generated frames out of the scene's furniture.
         t_star: T*, keys imputed while t >= T* (default: the model's, 20 for a noise-aware model).
         seed: the result is a deterministic function of the inputs and the seed.
         seam_smoothing: smooth the poses around each key after sampling (:mod:`scenemi.model.seams`;
@@ -499,4 +547,5 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         raise InputError(None, f"key frames are at {seq.fps:g} fps; the model works at {bundle.config.fps:g} fps "
                                "(resample first)")
     return inbetween_many([seq], bundle, steps=steps, guidance=guidance, t_star=t_star, eta=eta, overlap=overlap,
-                          body=body, progress=progress, seam_smoothing=seam_smoothing, foot_lock=foot_lock)[0]
+                          body=body, progress=progress, seam_smoothing=seam_smoothing, foot_lock=foot_lock,
+                          collision_guidance=collision_guidance)[0]
