@@ -171,7 +171,7 @@ def _refine(args) -> dict:
     try:
         out = refine(motion, scene, every=args.every, median=args.median, sigma=args.sigma, model=bundle,
                      steps=args.steps, guidance=args.guidance, t_star=args.t_star, seed=args.seed,
-                     progress=not args.no_progress)
+                     progress=not args.no_progress, collision_guidance=args.collision_guidance)
     except InputError as e:
         raise InputError(e.path or args.motion, e.problem) from None
     secs = time.perf_counter() - t0
@@ -210,7 +210,7 @@ def _sample(args) -> dict:
     try:
         out = inbetween(motion, keys, scene=scene, model=bundle, length=args.length, steps=args.steps,
                         guidance=args.guidance, t_star=args.t_star, eta=args.eta, seed=args.seed,
-                        progress=not args.no_progress,
+                        progress=not args.no_progress, collision_guidance=args.collision_guidance,
                         seam_smoothing=not args.no_seam_smoothing, foot_lock=not args.no_foot_lock)
     except InputError as e:
         raise InputError(e.path or args.keyframes, e.problem) from None
@@ -264,6 +264,9 @@ def _common_model_args(p) -> None:
                                        "name heuristics do not recognise (docs/motion-import.md)")
     p.add_argument("--steps", type=int, default=100, help="sampling steps (1000 = full; default 100)")
     p.add_argument("--guidance", type=float, default=2.5, help="classifier-free guidance scale on the scene")
+    p.add_argument("--collision-guidance", type=float, default=0.0, metavar="ETA",
+                   help="push the generated frames out of the scene's furniture with this step (0: off; 1 works "
+                        "in docs/evaluation.md's shortcut rooms)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda[:N]")
     p.add_argument("--no-progress", action="store_true")

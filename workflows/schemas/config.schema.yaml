@@ -209,6 +209,11 @@ properties:
     minimum: 0
     default: 2.5
     description: Classifier-free guidance weight of the scene (paper 2.5).
+  refine_collision_guidance:
+    type: number
+    minimum: 0
+    default: 0.0
+    description: Collision guidance step, pushing the generated frames out of the scene's objects (0 is off).
   refine_t_star:
     type: [integer, "null"]
     minimum: 0
