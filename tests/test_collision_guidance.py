@@ -11,34 +11,48 @@ from scenemi.data.synthetic import synthetic_motion
 from scenemi.errors import InputError
 from scenemi.model.checkpoint import Stats
 from scenemi.model.sampler import inbetween, push_out_of_scene
-from scenemi.model.scene_features import GRID_SHAPE, penetration_field
+from scenemi.model.scene_features import CLEARANCE_SHAPE, VOXEL, clearance_field, sample_grid
+
+
+def test_clearance_field_leaves_the_floor_out():
+    floor = trimesh.creation.box(bounds=[[-5, -5, -0.1], [5, 5, 0.0]])
+    box = trimesh.creation.box(bounds=[[1.0, -0.5, 0.0], [2.0, 0.5, 1.0]])
+    scene = Scene.from_mesh(trimesh.util.concatenate([floor, box]))
+    f, lo = clearance_field(scene, np.eye(3), np.zeros(3), (0.0, 0.0))
+    assert f.shape == CLEARANCE_SHAPE and np.allclose(lo, [-3.2, -3.2, 0.0])
+    at = lambda p: float(sample_grid(torch.from_numpy(f)[None], torch.tensor([[p]], dtype=torch.float32),  # noqa: E731
+                                     torch.from_numpy(lo)[None].float(), VOXEL)[0, 0])
+    assert at([1.5, 0.0, 0.5]) == pytest.approx(0.60, abs=0.01)      # cell centres 0.45 m deep, + 0.15 margin
+    assert at([0.95, 0.0, 0.5]) == pytest.approx(0.10, abs=0.02)     # 5 cm in front of it
+    assert at([-1.0, 0.0, 0.05]) == 0.0                               # a foot on the floor
+    assert at([-1.0, 0.0, 0.5]) == 0.0
+    assert not clearance_field(None, np.eye(3), np.zeros(3), (0.0, 0.0))[0].any()
 
 
 def test_one_step_moves_only_free_frames_out_of_the_box():
     from scenemi.core.features import encode
     from scenemi.core.skeleton import fk_numpy
+    from scenemi.model.train import body_points, fk_joints
 
     m = synthetic_motion(8, seed=0)
     L, tr = m.local_rotmats.copy(), m.transl.copy()
     tr[:, :2] = 0.05                                                  # the pelvis over the box's middle
     x = torch.from_numpy(encode(L, tr, fk_numpy(L, tr, m.skeleton))).float()[None]
-    occ = torch.zeros((1,) + GRID_SHAPE, dtype=torch.uint8)
-    occ[:, 0:12, 20:28, 20:28] = 1                                    # 0.8 m square, 1.2 m high, at the origin
-    field = penetration_field(occ)
+    box = Scene.from_mesh(trimesh.creation.box(bounds=[[-0.4, -0.4, 0.0], [0.4, 0.4, 1.2]]))
+    f, lo = clearance_field(box, np.eye(3), np.zeros(3), (0.0, 0.0))
+    field, lo = torch.from_numpy(f)[None], torch.from_numpy(lo)[None].float()
     free = torch.ones(1, 8, dtype=torch.bool)
     free[0, 0] = False                                                # a key
     off = torch.from_numpy(m.skeleton.offsets).float()[None]
     stats = Stats.identity()
     out = x
     for _ in range(20):
-        out = push_out_of_scene(out, stats, off, field, free, 1.0)
+        out = push_out_of_scene(out, stats, off, field, lo, free, 1.0)
     assert torch.equal(out[0, 0], x[0, 0])                            # the key frame is not touched
-    from scenemi.model.train import body_points, fk_joints
-    from scenemi.model.scene_features import sample_field
 
     def reach(v):
         P = body_points(fk_joints(v, off)).reshape(1, -1, 3)
-        return sample_field(field, P).reshape(8, -1).mean(-1)
+        return sample_grid(field, P, lo, VOXEL).reshape(8, -1).mean(-1)
 
     before, after = reach(x), reach(out)
     assert float(before[1:].min()) > 0.1 and float(after[1:].max()) < 0.25 * float(before[1:].min())

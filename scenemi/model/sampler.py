@@ -12,13 +12,13 @@ windows, for each time step t of the (respaced) schedule, descending:
    the keys and the BPS; they run as one batch; the ViT embedding of c_g is computed once per
    window, before the loop. Windows without scene geometry run the unconditional pass only.
    2b. Collision guidance (``collision_guidance`` eta_c > 0; not in the paper, off by default): one
-   gradient step on x0_hat's rotations and root path against the body's reach into the window's
-   own occupancy grid, x0_hat -= eta_c (1 - m) grad_x E, with E = sum over frames of the mean over
-   the 22 joints and 21 bone midpoints of P(p)^2 and P the penalty field of
-   :func:`scenemi.model.scene_features.penetration_field` (the one the training loss uses),
-   taken in raw feature units, so that eta_c = 1 moves a frame whose points are all 10 cm deep by
-   about 20 cm of root; key frames stay. Spatial guidance as in GMD / OmniControl: it acts where
-   the network ignores the scene.
+   gradient step on x0_hat's rotations and root path against the body's reach into the scene,
+   x0_hat -= eta_c (1 - m) grad_x E, with E = sum over frames of the mean over the 22 joints and 21
+   bone midpoints of P(p)^2, P = max(0, 0.15 m - sdf) the clearance grid of
+   :func:`scenemi.model.scene_features.clearance_field` (6.4 m around the window's keys, the
+   floor left out), taken in raw feature units, so that eta_c = 1 moves a frame whose points are
+   all 10 cm deep by about 20 cm of root; key frames stay. Spatial guidance as in GMD /
+   OmniControl: it acts where the network ignores the scene, and beyond the network's 4.8 m grid.
 3. The DDIM-style step of :class:`scenemi.model.diffusion.DDIMSampler` (eta = 0: DDIM; 1000 steps and
    eta = 1: the paper's ancestral DDPM sampler).
 4. After the last step the keys that are still imputed at t = 0 (all of them when T* = 0, the
@@ -92,12 +92,15 @@ class WindowBatch:
     shape: torch.Tensor       # (B, 7)
     occupancy: torch.Tensor   # (B, 24, 48, 48)
     has_scene: torch.Tensor   # (B,) bool
-    offsets: torch.Tensor | None = None   # (B, 22, 3) rest offsets, for collision guidance (FK)
+    offsets: torch.Tensor | None = None     # (B, 22, 3) rest offsets   } for collision
+    clearance: torch.Tensor | None = None   # (B, 24, 64, 64) penalty    } guidance
+    clearance_lo: torch.Tensor | None = None  # (B, 3) its grid's corner }
 
     def to(self, device) -> "WindowBatch":
+        opt = lambda v: None if v is None else v.to(device)  # noqa: E731
         return WindowBatch(*(getattr(self, f).to(device) for f in
                              ("keys", "mask", "bps", "shape", "occupancy", "has_scene")),
-                           None if self.offsets is None else self.offsets.to(device))
+                           opt(self.offsets), opt(self.clearance), opt(self.clearance_lo))
 
 
 def guided_x0(net, x_in, t, wb: WindowBatch, scene_emb, guidance: float) -> torch.Tensor:
@@ -117,18 +120,19 @@ def guided_x0(net, x_in, t, wb: WindowBatch, scene_emb, guidance: float) -> torc
     return x0
 
 
-def push_out_of_scene(x0: torch.Tensor, stats, offsets: torch.Tensor, field: torch.Tensor, free: torch.Tensor,
-                      weight: float) -> torch.Tensor:
+def push_out_of_scene(x0: torch.Tensor, stats, offsets: torch.Tensor, field: torch.Tensor, lo: torch.Tensor,
+                      free: torch.Tensor, weight: float) -> torch.Tensor:
     """Step 2b: x0 (b, N, 201) normalised, moved by ``weight`` x the gradient of the body's reach
-    into ``field`` (b, 24, 48, 48) in raw feature units, on the ``free`` (b, N) frames only."""
-    from scenemi.model.scene_features import sample_field
+    into ``field`` (b, nz, ny, nx; 0.1 m cells from the corners ``lo`` (b, 3)) in raw feature
+    units, on the ``free`` (b, N) frames only."""
+    from scenemi.model.scene_features import VOXEL, sample_grid
     from scenemi.model.train import body_points, fk_joints
 
     with torch.enable_grad():
         raw = stats.denormalise(x0.detach().float()).requires_grad_(True)
         P = body_points(fk_joints(raw, offsets.float()))                              # (b, N, 43, 3)
         b, N = P.shape[:2]
-        pen = sample_field(field, P.reshape(b, -1, 3)).reshape(b, N, -1)
+        pen = sample_grid(field, P.reshape(b, -1, 3), lo, VOXEL).reshape(b, N, -1)
         energy = (pen ** 2).mean(-1).sum()
         (grad,) = torch.autograd.grad(energy, raw)
     raw = raw.detach() - weight * grad * free[..., None].to(grad.dtype)
@@ -161,12 +165,10 @@ def sample_windows(bundle: ModelBundle, wb: WindowBatch, *, steps: int = 100, gu
     scene_emb = net.encode_scene(wb.occupancy.float())                           # once per window
     push = None
     if collision_guidance > 0 and bool(wb.has_scene.any()):
-        if wb.offsets is None:
-            raise ValueError("collision guidance needs the windows' skeleton offsets (WindowBatch.offsets)")
-        from scenemi.model.scene_features import penetration_field
-
+        if wb.offsets is None or wb.clearance is None or wb.clearance_lo is None:
+            raise ValueError("collision guidance needs the windows' offsets and clearance grids (WindowBatch)")
         idx = torch.nonzero(wb.has_scene).flatten()
-        push = (idx, penetration_field(wb.occupancy[idx]).to(dev), wb.offsets[idx], ~wb.mask[idx])
+        push = (idx, wb.clearance[idx].float(), wb.clearance_lo[idx].float(), wb.offsets[idx], ~wb.mask[idx])
     it = sampler.timesteps
     if progress:
         from tqdm.auto import tqdm
@@ -178,13 +180,29 @@ def sample_windows(bundle: ModelBundle, wb: WindowBatch, *, steps: int = 100, gu
         x_in = imp * wb.keys + (1 - imp) * x
         x0 = guided_x0(net, x_in, tt, wb, scene_emb, guidance)                             # 2.
         if push is not None:                                                                # 2b.
-            idx, field, off, free = push
+            idx, field, lo, off, free = push
             x0 = x0.clone()
-            x0[idx] = push_out_of_scene(x0[idx], bundle.stats, off, field, free, collision_guidance)
+            x0[idx] = push_out_of_scene(x0[idx], bundle.stats, off, field, lo, free, collision_guidance)
         noise = _randn(generators, (N, FEATURE_DIM), dev) if (sampler.eta > 0 and i + 1 < len(sampler)) else None
         x = sampler.step(x0, i, x_in, noise)                                                # 3.
     imp = imputation_mask(wb.mask, torch.zeros(B, dtype=torch.long, device=dev), t_star, pin_ends)[..., None].to(x.dtype)
     return imp * wb.keys + (1 - imp) * x                                                     # 4.
+
+
+def _with_clearance(wb: WindowBatch, states, ws) -> WindowBatch:
+    """The windows' offsets and clearance grids (step 2b), centred on each window's keys."""
+    from scenemi.model.scene_features import clearance_field
+
+    grids, los = [], []
+    for st, w in zip(states, ws):
+        ki = np.flatnonzero(w["mask"].numpy())
+        centre = (np.asarray(w["tr"])[ki] @ np.asarray(w["R"]).T + np.asarray(w["t"]))[:, :2].mean(0)
+        f, lo = clearance_field(st.seq.scene if st.has_scene else None, w["R"], w["t"], centre)
+        grids.append(torch.from_numpy(f))
+        los.append(torch.from_numpy(lo).float())
+    off = torch.stack([torch.from_numpy(st.seq.skeleton.offsets).float() for st in states])
+    return WindowBatch(wb.keys, wb.mask, wb.bps, wb.shape, wb.occupancy, wb.has_scene, off,
+                       torch.stack(grids), torch.stack(los))
 
 
 def default_t_star(cfg) -> int:
@@ -460,8 +478,9 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
         ws = [st.window(k, bundle.stats) for st in active]
         wb = WindowBatch(torch.stack([w["keys"] for w in ws]), torch.stack([w["mask"] for w in ws]),
                          torch.stack([w["bps"] for w in ws]), torch.stack([w["shape"] for w in ws]),
-                         torch.stack([w["occ"] for w in ws]), torch.stack([w["has"] for w in ws]),
-                         torch.stack([torch.from_numpy(st.seq.skeleton.offsets).float() for st in active]))
+                         torch.stack([w["occ"] for w in ws]), torch.stack([w["has"] for w in ws]))
+        if collision_guidance > 0:
+            wb = _with_clearance(wb, active, ws)
         x0 = sample_windows(bundle, wb, steps=steps, guidance=guidance, t_star=t_star_eff, eta=eta,
                             generators=[st.gen for st in active], pin_ends=pin_ends, progress=progress,
                             collision_guidance=collision_guidance)

@@ -190,11 +190,57 @@ def sample_field(field, points):
     """Trilinear samples (B, P) of grids (B, 24, 48, 48) at canonical-frame points (B, P, 3); zero
     outside the grid. The grid's ``[z, y, x]`` order and cell centres are those of :func:`cell_centres`."""
     import torch
+
+    lo = torch.tensor([-GRID_HALF_EXTENT, -GRID_HALF_EXTENT, 0.0])
+    return sample_grid(field, points, lo.expand(field.shape[0], 3), VOXEL)
+
+
+def sample_grid(field, points, lo, voxel: float):
+    """Trilinear samples (B, P) of grids (B, nz, ny, nx), indexed ``[z, y, x]``, whose cells of
+    ``voxel`` metres start at the corners ``lo`` (B, 3) = (x, y, z), at points (B, P, 3); zero
+    outside the grid."""
+    import torch
     import torch.nn.functional as F
 
     p = torch.as_tensor(points)
-    g = torch.stack([p[..., 0] / GRID_HALF_EXTENT, p[..., 1] / GRID_HALF_EXTENT,
-                     p[..., 2] / (0.5 * GRID_HEIGHT) - 1.0], dim=-1)        # (x, y, z) -> (W, H, D)
+    lo = torch.as_tensor(lo, dtype=p.dtype, device=p.device)[:, None]              # (B, 1, 3)
+    nz, ny, nx = field.shape[1:]
+    size = voxel * torch.tensor([nx, ny, nz], dtype=p.dtype, device=p.device)
+    g = 2.0 * (p - lo) / size - 1.0                                                 # (x, y, z) -> (W, H, D)
     out = F.grid_sample(field[:, None].to(p.dtype), g[:, None, None], mode="bilinear", padding_mode="zeros",
                         align_corners=False)
     return out[:, 0, 0, 0]
+
+
+#: the collision guidance's clearance grid: 0.1 m cells over 6.4 x 6.4 x 2.4 m around a window's
+#: keys (wider than the network's 4.8 m grid, which a 4 s walk leaves: measured, the shortcut
+#: objects that the body enters lie 2.4-3.2 m from the window's first pelvis)
+CLEARANCE_SHAPE = (24, 64, 64)
+CLEARANCE_MARGIN = 0.15         # a joint closer than this to a surface is penalised: the body reaches
+                                # 10-15 cm beyond its joints (0.1 left half the collisions of a test walk)
+
+
+def clearance_field(scene: Scene | None, R, t, centre_xy, margin: float = CLEARANCE_MARGIN):
+    """The collision guidance's penalty grid in the canonical frame ``p_c = R p_w + t``:
+    ``(field (24, 64, 64) float32, lo (3,))``, ``field = max(0, margin - d)`` with ``d`` the
+    scene's signed distance (unsigned for point clouds) at the cell centres, over 6.4 m squares
+    centred on ``centre_xy`` (canonical) and 0-2.4 m in height. Cells whose nearest surface is the
+    floor (``d`` within 1 mm of the height) score 0: standing is not a collision. An empty scene
+    gives zeros."""
+    nz, ny, nx = CLEARANCE_SHAPE
+    lo = np.array([centre_xy[0] - 0.5 * VOXEL * nx, centre_xy[1] - 0.5 * VOXEL * ny, 0.0])
+    field = np.zeros(CLEARANCE_SHAPE, np.float32)
+    if not scene_has_geometry(scene):
+        return field, lo
+    R, t = _check_transform(R, t)
+    z = lo[2] + VOXEL * (np.arange(nz) + 0.5)
+    y = lo[1] + VOXEL * (np.arange(ny) + 0.5)
+    x = lo[0] + VOXEL * (np.arange(nx) + 0.5)
+    Z, Y, X = np.meshgrid(z, y, x, indexing="ij")
+    c = np.stack([X, Y, Z], -1).reshape(-1, 3)
+    world = (c - t) @ R
+    d = scene.sdf(world) if scene.kind in ("sdf_grid", "mesh") else scene.nearest(world)[1]
+    d = np.asarray(d, np.float64)
+    floor = np.abs(d - world[:, 2]) < 1e-3
+    f = np.where(floor, 0.0, np.maximum(0.0, margin - d))
+    return f.reshape(CLEARANCE_SHAPE).astype(np.float32), lo
