@@ -68,13 +68,15 @@ def test_inbetween_with_collision_guidance_leaves_the_box():
     scene = Scene.from_mesh(box)
     body = BodyModel.load()
     torch.set_num_threads(1)
-    kw = dict(key_indices=[0, 60, 120], scene=scene, steps=20, body=body)
+    kw = dict(key_indices=[0, 120], scene=scene, steps=20, body=body)   # the straight in-between crosses the box
     plain = inbetween(m, **kw)
-    pushed = inbetween(m, collision_guidance=1.0, **kw)
+    pushed = inbetween(m, collision_guidance=3.0, **kw)
     col = lambda r: M.collision(body.pose(r.local_rotmats, r.transl, r.skeleton), scene)["collision_frame_ratio"]  # noqa: E731
     assert col(plain) > 0.03 and col(pushed) < 0.5 * col(plain)
-    assert pushed.meta["collision_guidance"] == 1.0 and plain.meta["collision_guidance"] == 0.0
-    keys = [0, 60, 120]
+    assert pushed.meta["collision_guidance"] == 3.0 and plain.meta["collision_guidance"] == 0.0
+    keys = [0, 120]
     assert np.abs(pushed.joints[keys] - plain.joints[keys]).max() < 0.03        # the keys stay where they were
+    jerk = lambda r: M.jerk(r.joints, r.fps)  # noqa: E731
+    assert jerk(pushed) < 100.0             # smoothed in time: a detour, no jolt (real mocap: 70-150 m/s^3)
     with pytest.raises(InputError, match="collision_guidance"):
         inbetween(m, collision_guidance=-1.0, **kw)

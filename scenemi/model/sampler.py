@@ -133,10 +133,33 @@ def push_out_of_scene(x0: torch.Tensor, stats, offsets: torch.Tensor, field: tor
         P = body_points(fk_joints(raw, offsets.float()))                              # (b, N, 43, 3)
         b, N = P.shape[:2]
         pen = sample_grid(field, P.reshape(b, -1, 3), lo, VOXEL).reshape(b, N, -1)
-        energy = (pen ** 2).mean(-1).sum()
+        # each frame: the mean over its points that reach in, so one shin in a table is pushed as
+        # hard as a whole body in a sofa (a mean over all 43 points left low limbs in place)
+        n_in = (pen > 0).sum(-1).clamp_min(1).to(pen.dtype).detach()
+        energy = ((pen ** 2).sum(-1) / n_in).sum()
         (grad,) = torch.autograd.grad(energy, raw)
+    grad = _smooth_in_time(grad, GUIDANCE_SMOOTH_SIGMA)
     raw = raw.detach() - weight * grad * free[..., None].to(grad.dtype)
     return stats.normalise(raw).to(x0.dtype)
+
+
+#: frames of the Gaussian that spreads the collision gradient along time: pushed frame by frame,
+#: a body leaves the furniture with a jerk of 1,000-2,400 m/s^3 (measured, shortcut rooms)
+GUIDANCE_SMOOTH_SIGMA = 3.0
+
+
+def _smooth_in_time(g: torch.Tensor, sigma: float) -> torch.Tensor:
+    """(b, N, D) smoothed along N by a normalised Gaussian of ``sigma`` frames (edges renormalised)."""
+    if sigma <= 0:
+        return g
+    r = int(math.ceil(3 * sigma))
+    k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=g.dtype, device=g.device) / sigma) ** 2)
+    k = (k / k.sum())[None, None]
+    b, N, D = g.shape
+    x = g.permute(0, 2, 1).reshape(b * D, 1, N)
+    num = torch.nn.functional.conv1d(x, k, padding=r)
+    den = torch.nn.functional.conv1d(torch.ones_like(x[:1]), k, padding=r)
+    return (num / den).reshape(b, D, N).permute(0, 2, 1)
 
 
 def _randn(generators, shape, device):
