@@ -132,8 +132,9 @@ class Config:
     """SceneMI sampling steps (respaced DDIM below the model's 1000; 1000: the full sampler)."""
     refine_guidance: float = 2.5
     """Classifier-free guidance weight of the scene (paper: 2.5)."""
-    refine_collision_guidance: float = 0.0
-    """Collision guidance step: pushes the generated frames out of the scene's objects (0: off)."""
+    refine_collision_guidance: float = 3.0
+    """Collision guidance step: pushes the generated frames out of the scene's objects (0: off, the
+    paper's sampler; 3: measured in shortcut rooms, collisions -71%, docs/evaluation.md)."""
     refine_t_star: int | None = 20
     """Noise-aware sampling: keys are imputed only while t > T* (paper: 20); null: the model's."""
     refine_overlap: int = 60

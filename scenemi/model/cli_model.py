@@ -264,9 +264,9 @@ def _common_model_args(p) -> None:
                                        "name heuristics do not recognise (docs/motion-import.md)")
     p.add_argument("--steps", type=int, default=100, help="sampling steps (1000 = full; default 100)")
     p.add_argument("--guidance", type=float, default=2.5, help="classifier-free guidance scale on the scene")
-    p.add_argument("--collision-guidance", type=float, default=0.0, metavar="ETA",
-                   help="push the generated frames out of the scene's furniture with this step (0: off; 3 is "
-                        "the setting measured in docs/evaluation.md)")
+    p.add_argument("--collision-guidance", type=float, default=3.0, metavar="ETA",
+                   help="push the generated frames out of the scene's furniture with this step (default 3, "
+                        "measured in docs/evaluation.md; 0: off, the paper's sampler; no effect without --scene)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda[:N]")
     p.add_argument("--no-progress", action="store_true")

@@ -212,8 +212,8 @@ properties:
   refine_collision_guidance:
     type: number
     minimum: 0
-    default: 0.0
-    description: Collision guidance step, pushing the generated frames out of the scene's objects (0 is off).
+    default: 3.0
+    description: Collision guidance step, pushing the generated frames out of the scene's objects (0 is off, the paper's sampler).
   refine_t_star:
     type: [integer, "null"]
     minimum: 0
