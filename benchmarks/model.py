@@ -7,7 +7,7 @@ Prints one JSON object: parameter counts of the ``paper`` and ``cpu`` configurat
 training step at the given batch (synthetic windows with a box scene, every loss term, AdamW),
 and seconds per window for 50, 100 and 1000 sampling steps with classifier-free guidance
 (conditional and unconditional passes batched, w = 2.5), plus the whole ``inbetween`` call
-(scene features included) at 100 steps. The network is untrained: speed does not depend on it.
+(scene features included) at 100 steps, without and with collision guidance (step 3). The network is untrained: speed does not depend on it.
 """
 from __future__ import annotations
 
@@ -124,6 +124,9 @@ def main() -> None:
     t = time.perf_counter()
     inbetween(m, list(range(0, cfg.window, 15)), scene=scene, model=bundle, steps=100)
     res["inbetween_100_steps_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    inbetween(m, list(range(0, cfg.window, 15)), scene=scene, model=bundle, steps=100, collision_guidance=3.0)
+    res["inbetween_100_steps_collision_guidance_s"] = time.perf_counter() - t
     print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in res.items()}, indent=2))
 
 
