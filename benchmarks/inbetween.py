@@ -415,7 +415,7 @@ def main() -> None:
             if rooms:
                 from scenemi.data.rooms import render_room
 
-                for method in ("scenemi", "scenemi_no_scene"):
+                for method in [m for m in ("scenemi", "scenemi_no_scene", "scenemi_collision_guidance") if m in runs]:
                     render_room(specs[i], lib, runs[method][i], args.figures / f"room_{name}_{method}.png", body,
                                 title=f"{method}, {name}, held-out room, test window {windows[i][0]}")
         res = results.setdefault(name, {})
