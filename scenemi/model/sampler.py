@@ -13,12 +13,13 @@ windows, for each time step t of the (respaced) schedule, descending:
    window, before the loop. Windows without scene geometry run the unconditional pass only.
    2b. Collision guidance (``collision_guidance`` eta_c > 0; not in the paper, off by default): one
    gradient step on x0_hat's rotations and root path against the body's reach into the scene,
-   x0_hat -= eta_c (1 - m) grad_x E, with E = sum over frames of the mean over the 22 joints and 21
-   bone midpoints of P(p)^2, P = max(0, 0.15 m - sdf) the clearance grid of
-   :func:`scenemi.model.scene_features.clearance_field` (6.4 m around the window's keys, the
-   floor left out), taken in raw feature units, so that eta_c = 1 moves a frame whose points are
-   all 10 cm deep by about 20 cm of root; key frames stay. Spatial guidance as in GMD /
-   OmniControl: it acts where the network ignores the scene, and beyond the network's 4.8 m grid.
+   x0_hat -= eta_c (1 - m) G_sigma * grad_x E, with E = sum over frames of the mean, over those of
+   the 22 joints and 21 bone midpoints that reach in, of P(p)^2; P = max(0, 0.15 m - sdf) the
+   clearance grid of :func:`scenemi.model.scene_features.clearance_field` (6.4 m around the
+   window's keys, the floor left out); G_sigma a Gaussian of 3 frames along time. Taken in raw
+   feature units, so that eta_c = 1 moves a frame whose points reach 10 cm in by about 20 cm of
+   root; key frames stay. Spatial guidance as in GMD / OmniControl: it acts where the network
+   ignores the scene, and beyond the network's 4.8 m grid.
 3. The DDIM-style step of :class:`scenemi.model.diffusion.DDIMSampler` (eta = 0: DDIM; 1000 steps and
    eta = 1: the paper's ancestral DDPM sampler).
 4. After the last step the keys that are still imputed at t = 0 (all of them when T* = 0, the

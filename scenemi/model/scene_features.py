@@ -57,14 +57,28 @@ BPS_MAX = 1.0                   # offsets longer than this are rescaled to unit 
 NO_SCENE_MESSAGE = "no scene geometry: the model runs without scene (global scene dropped, zero BPS)"
 
 
-def cell_centres() -> np.ndarray:
-    """(24, 48, 48, 3) canonical-frame centres of the grid cells, in the grid's ``[z, y, x]`` order."""
-    nz, ny, nx = GRID_SHAPE
-    x = -GRID_HALF_EXTENT + VOXEL * (np.arange(nx) + 0.5)
-    y = -GRID_HALF_EXTENT + VOXEL * (np.arange(ny) + 0.5)
-    z = VOXEL * (np.arange(nz) + 0.5)
+def grid_centres(lo, shape) -> np.ndarray:
+    """(nz, ny, nx, 3) centres of ``VOXEL`` cells whose grid starts at the corner ``lo`` = (x, y, z),
+    in ``[z, y, x]`` order."""
+    nz, ny, nx = shape
+    x = lo[0] + VOXEL * (np.arange(nx) + 0.5)
+    y = lo[1] + VOXEL * (np.arange(ny) + 0.5)
+    z = lo[2] + VOXEL * (np.arange(nz) + 0.5)
     Z, Y, X = np.meshgrid(z, y, x, indexing="ij")
     return np.stack([X, Y, Z], axis=-1)
+
+
+def cell_centres() -> np.ndarray:
+    """(24, 48, 48, 3) canonical-frame centres of the grid cells, in the grid's ``[z, y, x]`` order."""
+    return grid_centres((-GRID_HALF_EXTENT, -GRID_HALF_EXTENT, 0.0), GRID_SHAPE)
+
+
+def _distance(scene: Scene, points: np.ndarray, signed: bool | None) -> np.ndarray:
+    """Distance of world points to the scene: signed (negative inside) for SDF grids and meshes by
+    default, unsigned for point clouds, which have no inside."""
+    if signed is None:
+        signed = scene.kind in ("sdf_grid", "mesh")
+    return np.asarray(scene.sdf(points) if signed else scene.nearest(points)[1], np.float64)
 
 
 _CENTRES = cell_centres().reshape(-1, 3)
@@ -92,14 +106,8 @@ def occupancy_grid(scene: Scene | None, R, t, signed: bool | None = None) -> np.
     R, t = _check_transform(R, t)
     if not scene_has_geometry(scene):
         return np.zeros(GRID_SHAPE, np.uint8)
-    if signed is None:
-        signed = scene.kind in ("sdf_grid", "mesh")
     world = (_CENTRES - t) @ R                       # R^T (c - t), row-vector form
-    if signed:
-        d = scene.sdf(world)
-    else:
-        d = scene.nearest(world)[1]
-    occ = d < OCC_RADIUS - OCC_EPS
+    occ = _distance(scene, world, signed) < OCC_RADIUS - OCC_EPS
     return occ.reshape(GRID_SHAPE).astype(np.uint8)
 
 
@@ -229,18 +237,11 @@ def clearance_field(scene: Scene | None, R, t, centre_xy, margin: float = CLEARA
     gives zeros."""
     nz, ny, nx = CLEARANCE_SHAPE
     lo = np.array([centre_xy[0] - 0.5 * VOXEL * nx, centre_xy[1] - 0.5 * VOXEL * ny, 0.0])
-    field = np.zeros(CLEARANCE_SHAPE, np.float32)
     if not scene_has_geometry(scene):
-        return field, lo
+        return np.zeros(CLEARANCE_SHAPE, np.float32), lo
     R, t = _check_transform(R, t)
-    z = lo[2] + VOXEL * (np.arange(nz) + 0.5)
-    y = lo[1] + VOXEL * (np.arange(ny) + 0.5)
-    x = lo[0] + VOXEL * (np.arange(nx) + 0.5)
-    Z, Y, X = np.meshgrid(z, y, x, indexing="ij")
-    c = np.stack([X, Y, Z], -1).reshape(-1, 3)
-    world = (c - t) @ R
-    d = scene.sdf(world) if scene.kind in ("sdf_grid", "mesh") else scene.nearest(world)[1]
-    d = np.asarray(d, np.float64)
+    world = (grid_centres(lo, CLEARANCE_SHAPE).reshape(-1, 3) - t) @ R
+    d = _distance(scene, world, None)
     floor = np.abs(d - world[:, 2]) < 1e-3
     f = np.where(floor, 0.0, np.maximum(0.0, margin - d))
     return f.reshape(CLEARANCE_SHAPE).astype(np.float32), lo
