@@ -32,8 +32,10 @@ def camera(pitch_deg: float = PITCH_DEG, height: float = CAMERA_HEIGHT):
     return K, M
 
 
-def raycast(K, M, boxes=BOXES, width=WIDTH, height=HEIGHT, seed=0):
-    """(image RGB uint8, depth (camera z), label map: -1 nothing, 0 floor, 1 wall, 2+k box k)."""
+def raycast(K, M, boxes=BOXES, width=WIDTH, height=HEIGHT, seed=0, patch=None, textured=False):
+    """(image RGB uint8, depth (camera z), label map: -1 nothing, 0 floor, 1 wall, 2+k box k).
+    ``patch``: (x0, y0, x1, y1) a dark, mottled stretch of the floor (still label 0);
+    ``textured``: the boxes' faces get a pattern (a moving camera's tests compare pixels)."""
     rng = np.random.default_rng(seed)
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     rays_c = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(K).T
@@ -64,11 +66,18 @@ def raycast(K, M, boxes=BOXES, width=WIDTH, height=HEIGHT, seed=0):
     shade = 0.75 + 0.25 * np.exp(-((P[..., 0]) ** 2) / 4.0)
     grain = 0.06 * np.sin(9.0 * P[..., 0] + 2.0 * np.sin(3 * P[..., 1]))
     img[fl] = (np.array([150, 105, 70]) * (shade + grain)[..., None])[fl]
+    if patch is not None:
+        x0, y0, x1, y1 = patch
+        pm = fl & (P[..., 0] >= x0) & (P[..., 0] <= x1) & (P[..., 1] >= y0) & (P[..., 1] <= y1)
+        mottle = 0.5 + 0.25 * np.sin(23.0 * P[..., 0]) * np.sin(19.0 * P[..., 1] + 1.0)
+        img[pm] = (np.array([60, 60, 70]) * mottle[..., None])[pm]
     wl = label == 1
     img[wl] = np.array([222, 222, 218]) * (0.92 + 0.05 * np.sin(P[..., 0]))[wl][:, None]
     for k, b in enumerate(boxes):
         m = label == 2 + k
-        img[m] = np.array(b[5], np.float64)
+        pattern = 1.0 if not textured else (0.8 + 0.2 * np.sin(17.0 * (P[..., 0] + P[..., 1]))
+                                            * np.sin(21.0 * P[..., 2]))[m][:, None]
+        img[m] = np.array(b[5], np.float64) * pattern
     img += rng.normal(0, 2.0, img.shape)
     depth = np.where(np.isfinite(t_best), t_best, np.nan)   # rays_c has z = 1: t is camera z
     return np.clip(img, 0, 255).astype(np.uint8), depth, label
@@ -109,3 +118,32 @@ def room(tmp: Path, boxes=BOXES, motion_at=(0.0, 2.3)) -> dict:
     return {"K": K, "cam2world": M, "image": img, "depth": depth, "label": label, "boxes": boxes,
             "motion": motion, "segment": tmp / "segment", "camera_json": tmp / "camera" / "camera.json",
             "motion_npz": tmp / "hmr" / "motion_raw.npz"}
+
+
+def moving_room(tmp: Path, boxes=BOXES, patch=(-0.2, 2.6, 0.6, 4.2), n_frames: int = 46, slide_m: float = 1.2,
+                motion_at=(0.0, 2.3)) -> dict:
+    """:func:`room` seen by a camera that slides ``slide_m`` sideways (+x) over ``n_frames``:
+    ``frames/NNNNNN.jpg``, a camera.json with one cam2world per frame (``static`` false), textured
+    boxes and a dark floor ``patch`` that a region test alone takes for an object."""
+    from scenemi.core.motion import save_motion
+
+    K, M0 = camera()
+    cams = np.repeat(M0[None], n_frames, 0)
+    cams[:, 0, 3] = np.linspace(0.0, slide_m, n_frames)
+    for d in ("segment", "camera", "hmr", "frames"):
+        (tmp / d).mkdir(parents=True, exist_ok=True)
+    img0 = None
+    for t in range(n_frames):
+        img, _, _ = raycast(K, cams[t], boxes, seed=t, patch=patch, textured=True)
+        cv2.imwrite(str(tmp / "frames" / f"{t:06d}.jpg"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR),
+                    [cv2.IMWRITE_JPEG_QUALITY, 95])
+        img0 = img if img0 is None else img0
+    cv2.imwrite(str(tmp / "segment" / "background.jpg"), cv2.cvtColor(img0, cv2.COLOR_RGB2BGR))
+    (tmp / "camera" / "camera.json").write_text(json.dumps(
+        {"K": K.tolist(), "width": WIDTH, "height": HEIGHT, "static": False, "cam2world": cams.tolist(),
+         "camera_height": CAMERA_HEIGHT}))
+    motion = motion_standing(n=n_frames, at=motion_at)
+    save_motion(tmp / "hmr" / "motion_raw.npz", motion)
+    return {"K": K, "cams": cams, "boxes": boxes, "patch": patch, "segment": tmp / "segment",
+            "camera_json": tmp / "camera" / "camera.json", "motion_npz": tmp / "hmr" / "motion_raw.npz",
+            "frames": tmp / "frames"}

@@ -220,6 +220,41 @@ def _box(mask: np.ndarray) -> list[int]:
     return [int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1]
 
 
+def split_by_structure(regions: list, fdepth: np.ndarray, K: np.ndarray, cams: np.ndarray, frames_dir: Path,
+                       person_dir: Path, sfm_points: np.ndarray | None, log) -> tuple[list, list]:
+    """A moving camera's regions (working scale), kept or left out by :mod:`.structure`: a patch
+    lying on the floor (plane + parallax against a later frame) or the foot of a wall (the SfM
+    cloud's surface goes on above it). Returns (kept, records of every test: the region's box
+    at working scale, verdict, why, measurements)."""
+    from . import structure as S
+
+    h, w = fdepth.shape
+    rays = R.pixel_rays(K, w, h)
+    load_frame, load_person = S.frame_loaders(frames_dir, person_dir, (w, h))
+    keep, records = [], []
+    for r in regions:
+        flat = S.floor_parallax(r[0], fdepth, rays, K, cams, load_frame, load_person)
+        wall = None
+        if flat["verdict"] != "floor" and sfm_points is not None and len(sfm_points):
+            from stages.depth import column_depth
+
+            top = region_top_height(r[0], fdepth, rays, cams[0])
+            if np.isfinite(top):
+                wall = S.wall_continuation(r[0], top, sfm_points, K, cams[0],
+                                           column_depth(r[0], fdepth, rays, cams[0]))
+        verdict = "floor" if flat["verdict"] == "floor" else "wall" if wall and wall["verdict"] == "wall" else \
+            "standing" if "standing" in (flat["verdict"], wall and wall["verdict"]) else "undecided"
+        why = flat["why"] if verdict == "floor" else wall["why"] if verdict == "wall" else \
+            "; ".join(x["why"] for x in (flat, wall) if x)
+        records.append({"box": _box(r[0]), "verdict": verdict, "why": why, "parallax": flat, "wall": wall})
+        if verdict in ("floor", "wall"):
+            log.info("region at %s left out: %s (%s)", _box(r[0]), "a patch of the floor" if verdict == "floor"
+                     else "the foot of a wall", why)
+        else:
+            keep.append(r)
+    return keep, records
+
+
 def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_npz: str | os.PathLike,
         out_dir: str | os.PathLike, cfg: dict | None = None, log: logging.Logger | None = None,
         frames_dir: str | os.PathLike | None = None) -> dict:
@@ -262,6 +297,25 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
     log.info("regions: %d standing on the floor%s", len(grown),
              f" ({len(left_out)} left out: walls taller than {WALL_HEIGHT_M} m or floor patches lower than "
              f"{FLAT_HEIGHT_M} m)" if left_out else "")
+    structure = None
+    cams = cam["cam2world_array"]
+    if what == "frame 0" and grown:
+        sfm = None
+        if cam.get("sfm_points"):
+            sfm_path = Path(camera_json).with_name(cam["sfm_points"])
+            if sfm_path.is_file():
+                sfm = np.load(sfm_path)["points"]
+            else:
+                log.warning("%s: the SfM cloud is missing: no wall test", sfm_path)
+        n0 = len(grown)
+        grown, structure = split_by_structure(grown, fdepth, Ks, cams, Path(frames_dir), segment_dir / "person",
+                                              sfm, log)
+        log.info("moving camera: %d of %d regions stand (%s)", len(grown), n0,
+                 ", ".join(f"{v} {sum(r['verdict'] == v for r in structure)}"
+                           for v in ("floor", "wall", "standing", "undecided")
+                           if any(r["verdict"] == v for r in structure)))
+        for r in structure:            # boxes at full size, like the objects'
+            r["box"] = [int(round(v / s)) for v in r["box"]]
 
     names = cfg.get("detectors", list(DEFAULT_DETECTORS))
     thresholds = {**DEFAULT_THRESHOLDS, **(cfg.get("detector_thresholds") or {})}
@@ -294,7 +348,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         cv2.imwrite(str(tmp / "overlay.jpg"), cv2.cvtColor(_overlay(img, floor_full, objs), cv2.COLOR_RGB2BGR),
                     [cv2.IMWRITE_JPEG_QUALITY, 88])
         rec = {"image": what, "width": W, "height": H, "objects": records, "n_objects": len(records),
-               "floor_mask": "floor.png",
+               "floor_mask": "floor.png", "structure": structure,
                "floor": {"fraction": finfo.get("fraction", 0.0), "seeds": finfo["seeds"], "reach_m": finfo["reach_m"],
                          "seed_source": finfo["seed_source"], "far_edge": einfo},
                "detectors": list(names), "detector_thresholds": {k: thresholds[k] for k in names if k in thresholds},
