@@ -4,7 +4,8 @@ Output folder ``out_dir`` (``<results>/<video>/detect/``), published atomically:
 
     objects.json        {"image", "width", "height", "camera_frame", "objects": [{"id", "label",
                          "label_source", "score", "box", "mask", "mask_area", "sources",
-                         "touches_frame"}], "floor_mask", "n_objects", "floor": {...}, "meta"}
+                         "touches_frame"}], "floor_mask", "n_objects", "floor": {...},
+                         "structure": null or [{"box", "verdict", "why", "parallax", "wall"}], "meta"}
     masks/obj00.png     one 8-bit mask per object (255 = object), full image size
     floor.png           the floor's mask
     overlay.jpg         the image with the floor tinted and each object outlined and labelled
@@ -19,6 +20,9 @@ Sources (:mod:`stages.detect.regions` for the first):
    than ``WALL_HEIGHT_M`` is a wall, one lower than ``FLAT_HEIGHT_M`` a patch of floor: both are
    left out. Label ``unknown`` unless a
    detector names it; score: the fraction of its lower edge that meets the floor (or the frame).
+   With a moving camera, :mod:`stages.detect.structure` then tests each region against later
+   frames and the SfM cloud: a patch lying on the floor or the foot of a wall is left out too,
+   and ``structure`` records every region's verdict.
 2. **Learned detectors** (:mod:`stages.detect.learned`: CenterNet COCO-80 and MediaPipe's
    Objectron SSD, ONNX, config ``detectors``). Each detection's box becomes a mask by GrabCut;
    one that overlaps a region (mask IoU >= ``MERGE_IOU`` or most of it inside) names that
