@@ -135,6 +135,9 @@ class Config:
     refine_collision_guidance: float = 3.0
     """Collision guidance step: pushes the generated frames out of the scene's objects (0: off, the
     paper's sampler; 3: measured in shortcut rooms, collisions -71%, docs/evaluation.md)."""
+    refine_floor_contact: bool = True
+    """Lift the refined body out of the floor (z = 0) where it sinks in (false: as the model leaves
+    it; the lift is measured in docs/end-to-end.md)."""
     refine_t_star: int | None = 20
     """Noise-aware sampling: keys are imputed only while t > T* (paper: 20); null: the model's."""
     refine_overlap: int = 60

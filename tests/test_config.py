@@ -21,7 +21,7 @@ def test_defaults_applied():
                    "objects_external_timeout_s": 600, "objects_support": True, "scene_sdf_step": 0.05,
                    "keyframe_every": 15, "keyframe_min_visibility": 0.5, "keyframe_max_reproj_factor": 3.0,
                    "keyframe_prefilter_median": 5, "keyframe_prefilter_sigma": 2.0, "refine_steps": 100,
-                   "refine_guidance": 2.5, "refine_collision_guidance": 3.0, "refine_t_star": 20, "refine_overlap": 60, "refine_use_scene": True,
+                   "refine_guidance": 2.5, "refine_collision_guidance": 3.0, "refine_floor_contact": True, "refine_t_star": 20, "refine_overlap": 60, "refine_use_scene": True,
                    "refine_checkpoint": None, "refine_device": None, "refine_seed": 0}
     assert "videos" not in default_config()
 
@@ -113,3 +113,14 @@ def test_subject_height_one_value_or_per_video():
     for bad, key in ((170, "'subject_height_m'"), ({"walk": 180}, "'subject_height_m.walk'")):
         with pytest.raises(ConfigError, match=f"{key}.*maximum of 2.5"):
             load_config({"subject_height_m": bad}, require_videos=False)
+
+
+@pytest.mark.parametrize("prefix, rule", [("refine_", "refine"), ("objects_", "objects"), ("depth_", "depth"),
+                                          ("keyframe_", "keyframes")])
+def test_every_key_of_a_stage_reaches_its_rule(prefix, rule):
+    """A key missing from the rule's stage_config(...) would silently run with its default."""
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "workflows" / "rules" / f"{rule}.smk").read_text()
+    missing = [f.name for f in dataclasses.fields(Config) if f.name.startswith(prefix) and f'"{f.name}"' not in text]
+    assert not missing, f"rules/{rule}.smk does not pass {missing}"

@@ -171,7 +171,8 @@ def _refine(args) -> dict:
     try:
         out = refine(motion, scene, every=args.every, median=args.median, sigma=args.sigma, model=bundle,
                      steps=args.steps, guidance=args.guidance, t_star=args.t_star, seed=args.seed,
-                     progress=not args.no_progress, collision_guidance=args.collision_guidance)
+                     progress=not args.no_progress, collision_guidance=args.collision_guidance,
+                     floor_contact=not args.no_floor_contact)
     except InputError as e:
         raise InputError(e.path or args.motion, e.problem) from None
     secs = time.perf_counter() - t0
@@ -211,7 +212,8 @@ def _sample(args) -> dict:
         out = inbetween(motion, keys, scene=scene, model=bundle, length=args.length, steps=args.steps,
                         guidance=args.guidance, t_star=args.t_star, eta=args.eta, seed=args.seed,
                         progress=not args.no_progress, collision_guidance=args.collision_guidance,
-                        seam_smoothing=not args.no_seam_smoothing, foot_lock=not args.no_foot_lock)
+                        seam_smoothing=not args.no_seam_smoothing, foot_lock=not args.no_foot_lock,
+                        floor_contact=not args.no_floor_contact)
     except InputError as e:
         raise InputError(e.path or args.keyframes, e.problem) from None
     secs = time.perf_counter() - t0
@@ -220,7 +222,8 @@ def _sample(args) -> dict:
             "windows": out.meta["windows"], "scene": out.meta["scene"], "steps": args.steps,
             "guidance": args.guidance, "t_star": out.meta["t_star"], "seconds": round(secs, 2),
             "device": str(bundle.device), "max_key_error_m": _key_error(out, motion, np),
-            "seam_smoothing": out.meta.get("seam_smoothing", False), "foot_lock": out.meta.get("foot_lock", False)}
+            "seam_smoothing": out.meta.get("seam_smoothing", False), "foot_lock": out.meta.get("foot_lock", False),
+            "floor_contact": out.meta.get("floor_contact", False)}
 
 
 def _key_error(out, motion, np) -> float | None:
@@ -267,6 +270,9 @@ def _common_model_args(p) -> None:
     p.add_argument("--collision-guidance", type=float, default=3.0, metavar="ETA",
                    help="push the generated frames out of the scene's furniture with this step (default 3, "
                         "measured in docs/evaluation.md; 0: off, the paper's sampler; no effect without --scene)")
+    p.add_argument("--no-floor-contact", action="store_true",
+                   help="leave the body where the model puts it, under the floor z = 0 too (default: lifted out "
+                        "of it, docs/model.md)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu or cuda[:N]")
     p.add_argument("--no-progress", action="store_true")

@@ -61,6 +61,8 @@ from scenemi.model.checkpoint import ModelBundle, checkpoint_or_default, load_mo
 from scenemi.model.diffusion import DDIMSampler
 from scenemi.errors import InputError
 from scenemi.model.footlock import DEFAULT as FOOT_LOCK_DEFAULT
+from scenemi.model.floor import DEFAULT as FLOOR_DEFAULT
+from scenemi.model.floor import FloorContactConfig, floor_contact_motion
 from scenemi.model.footlock import FootLockConfig, foot_lock_motion
 from scenemi.core.features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
 from scenemi.core.motion import Motion
@@ -428,25 +430,32 @@ class _State:
         ex = (final_imp & w["user"])[real]
         self.exact[fr[ex]] = True
 
-    def motion(self, meta: dict, seams: SeamConfig | None, foot_lock: FootLockConfig | None) -> Motion:
+    def motion(self, meta: dict, seams: SeamConfig | None, foot_lock: FootLockConfig | None,
+               floor: FloorContactConfig | None = None) -> Motion:
         seq = self.seq
         ex = self.exact
         self.rot[ex], self.tr[ex] = seq.local_rotmats[ex], seq.transl[ex]
         meta["exact_frames"] = np.flatnonzero(ex).tolist()
         meta["window_seams"] = list(self.window_seams)
-        return post_process(Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta), seams, foot_lock)
+        return post_process(Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta), seams, foot_lock, floor,
+                            body=self.body)
 
 
 def post_process(motion: Motion, seam_smoothing: bool | SeamConfig = True,
-                 foot_lock: bool | FootLockConfig = True) -> Motion:
+                 foot_lock: bool | FootLockConfig = True, floor_contact: bool | FloorContactConfig = False,
+                 body=None) -> Motion:
     """The post-processes of :func:`inbetween`, in their order, on a raw result (whose meta holds
-    ``key_frames``, ``window_seams`` and ``exact_frames``): key-seam smoothing, then the
-    foot-contact clean-up; each True (its default), False or None (off), or a config of its own."""
+    ``key_frames``, ``window_seams`` and ``exact_frames``): key-seam smoothing, the foot-contact
+    clean-up, then the floor-contact lift (:mod:`scenemi.model.floor`, off by default); each True
+    (its default config), False or None (off), or a config of its own."""
     seams = _config(seam_smoothing, SeamConfig, SEAM_DEFAULT)
     lock = _config(foot_lock, FootLockConfig, FOOT_LOCK_DEFAULT)
+    floor = _config(floor_contact, FloorContactConfig, FLOOR_DEFAULT)
     if seams is not None:
         motion = smooth_seams_motion(motion, seams)
-    return foot_lock_motion(motion, lock) if lock is not None else motion
+    if lock is not None:
+        motion = foot_lock_motion(motion, lock)
+    return floor_contact_motion(motion, floor, body) if floor is not None else motion
 
 
 def _resolve_model(model, device) -> ModelBundle:
@@ -462,7 +471,8 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                    t_star: int | None = None, eta: float | None = None, overlap: int = DEFAULT_OVERLAP,
                    device=None, body=None, progress: bool = False,
                    seam_smoothing: bool | SeamConfig = True,
-                   foot_lock: bool | FootLockConfig = True, collision_guidance: float = 0.0) -> list[Motion]:
+                   foot_lock: bool | FootLockConfig = True, collision_guidance: float = 0.0,
+                   floor_contact: bool | FloorContactConfig = False) -> list[Motion]:
     """In-between several key sequences, their k-th windows denoised together in one batch."""
     bundle = _resolve_model(model, device)
     cfg = bundle.config
@@ -479,7 +489,8 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
     pin_ends = cfg.pin_ends
     seams = _config(seam_smoothing, SeamConfig, SEAM_DEFAULT)
     lock = _config(foot_lock, FootLockConfig, FOOT_LOCK_DEFAULT)
-    if any(scene_has_geometry(s.scene) for s in sequences) and body is None:
+    floor = _config(floor_contact, FloorContactConfig, FLOOR_DEFAULT)
+    if (floor is not None or any(scene_has_geometry(s.scene) for s in sequences)) and body is None:
         from scenemi.core.body import BodyModel
 
         body = BodyModel.load()
@@ -524,7 +535,7 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                 "scene": "given" if st.has_scene else "none", "model": bundle.source, "model_config": cfg.name}
         if not st.has_scene:
             meta["scene_note"] = NO_SCENE_MESSAGE
-        result = st.motion(meta, seams, lock)
+        result = st.motion(meta, seams, lock, floor)
         _check_key_departure(result, seq)
         out.append(result)
     return out
@@ -556,7 +567,8 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
               steps: int = 100, guidance: float = 2.5, t_star: int | None = None, eta: float | None = None,
               seed: int = 0, overlap: int = DEFAULT_OVERLAP, device=None, skeleton: Skeleton | None = None,
               body=None, progress: bool = False, seam_smoothing: bool | SeamConfig = True,
-              foot_lock: bool | FootLockConfig = True, collision_guidance: float = 0.0) -> Motion:
+              foot_lock: bool | FootLockConfig = True, collision_guidance: float = 0.0,
+              floor_contact: bool | FloorContactConfig = False) -> Motion:
     """Scene-aware motion in-betweening (SceneMI) of key poses, any length, in the world frame.
 
     Args:
@@ -580,6 +592,8 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
             True: its default width, a :class:`SeamConfig`, or False).
         foot_lock: then clean up foot sliding (:mod:`scenemi.model.footlock`; True: its
             default thresholds, a :class:`FootLockConfig`, or False for the raw samples).
+        floor_contact: then lift the body out of the floor z = 0 (:mod:`scenemi.model.floor`;
+            True, a :class:`FloorContactConfig`, or False: off, as the paper).
     Returns:
         a :class:`Motion` of ``length`` frames, world frame; joints are FK of its rotations.
     """
@@ -591,4 +605,4 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
                                "(resample first)")
     return inbetween_many([seq], bundle, steps=steps, guidance=guidance, t_star=t_star, eta=eta, overlap=overlap,
                           body=body, progress=progress, seam_smoothing=seam_smoothing, foot_lock=foot_lock,
-                          collision_guidance=collision_guidance)[0]
+                          collision_guidance=collision_guidance, floor_contact=floor_contact)[0]

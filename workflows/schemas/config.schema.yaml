@@ -214,6 +214,10 @@ properties:
     minimum: 0
     default: 3.0
     description: Collision guidance step, pushing the generated frames out of the scene's objects (0 is off, the paper's sampler).
+  refine_floor_contact:
+    type: boolean
+    default: true
+    description: Lift the refined body out of the floor (z = 0) where it sinks in (false leaves it as the model does).
   refine_t_star:
     type: [integer, "null"]
     minimum: 0
