@@ -45,6 +45,10 @@ def test_a_sunken_walk_is_lifted_out_of_the_floor_and_nothing_else_moves():
     assert np.allclose(out.transl[:25], sunk.transl[:25]) and np.allclose(out.transl[70:], sunk.transl[70:])
     rec = out.meta["floor_contact"]
     assert rec["frames_under_floor"] == 15 and 0.049 < rec["max_lift_m"] < 0.06
+    # keys the result meets exactly are the user's: they stay where they are
+    sunk.meta["exact_frames"] = [45]
+    kept = floor_contact_motion(sunk, body=body)
+    assert np.allclose(kept.transl[45], sunk.transl[45]) and kept.transl[40, 2] > sunk.transl[40, 2]
     # a body that never touches the floor is left alone
     up = floor_contact_motion(Motion(m.local_rotmats, m.transl + [0, 0, 0.5], m.skeleton, m.fps), body=body)
     assert up.meta["floor_contact"]["frames_lifted"] == 0

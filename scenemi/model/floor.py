@@ -15,8 +15,10 @@ the floor, and by nothing where no point is under it:
 2. The lift is a smooth envelope of p: a running maximum over ``spread`` frames either side, a
    Gaussian of ``sigma`` frames, and at least p(t) in every frame. A sudden lift would be jerk.
 3. The root moves up by the lift. Rotations and the horizontal path are unchanged, so the
-   foot plants stay where the clean-up put them, and key frames move only vertically (only where
-   they were under the floor themselves).
+   foot plants stay where the clean-up put them. Keys the result meets exactly
+   (``meta["exact_frames"]``: an animator's keys with T* = 0) are the user's and stay: the lift
+   is 0 there and eases in over ``2 * spread`` frames. Noisy keys (``scenemi refine``, the
+   workflow) are never held exact, so the lift applies everywhere.
 
 ``meta["floor_contact"]`` records the frames lifted and the largest lift.
 """
@@ -68,10 +70,16 @@ def floor_contact_motion(motion, cfg: FloorContactConfig = DEFAULT, body=None):
                              motion.skeleton))
     pen = np.clip(cfg.floor_z - V[..., 2].min(axis=1), 0.0, None)               # 1.
     lift = lift_profile(pen, cfg)                                                # 2.
+    exact = np.asarray(motion.meta.get("exact_frames") or [], int)
+    if len(exact) and lift.any():
+        d = np.abs(np.arange(len(lift))[:, None] - exact[None, :]).min(axis=1) / max(1.0, 2.0 * cfg.spread)
+        x = np.clip(d, 0.0, 1.0)
+        lift = lift * x * x * (3.0 - 2.0 * x)                                    # smoothstep from the key
     tr = np.array(motion.transl, dtype=np.float64, copy=True)
     tr[:, 2] += lift                                                             # 3.
     meta = dict(motion.meta)
     meta["floor_contact"] = {**cfg.to_dict(), "frames_under_floor": int((pen > 0).sum()),
+                             "exact_frames_kept": int(len(exact)),
                              "frames_lifted": int((lift > 0).sum()), "max_lift_m": round(float(lift.max()), 4)
                              if len(lift) else 0.0}
     return Motion(motion.local_rotmats, tr.astype(np.asarray(motion.transl).dtype), motion.skeleton, motion.fps,

@@ -130,11 +130,21 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     floor = kwargs.pop("floor_contact", False)
     floor = floor if isinstance(floor, FloorContactConfig) else FLOOR_DEFAULT if floor else None
     out = inbetween(keys, key_frames, scene=scene, foot_lock=False, floor_contact=False, **kwargs)
+
+    def lifted(m: Motion) -> Motion:
+        # noisy keys are not the user's exact poses: the lift applies at every frame
+        if floor is None:
+            return m
+        res = floor_contact_motion(Motion(m.local_rotmats, m.transl, m.skeleton, m.fps, m.valid,
+                                          {**m.meta, "exact_frames": []}), floor)
+        res.meta["exact_frames"] = m.meta.get("exact_frames", [])
+        return res
+
     k = np.asarray(key_frames)
     out.valid = np.zeros(len(out), bool)
     out.valid[k.min():k.max() + 1] = True   # before the first / after the last key the model only extrapolates
     if lock is False or lock is None:
-        return floor_contact_motion(out, floor) if floor is not None else out
+        return lifted(out)
     cfg = lock if isinstance(lock, FootLockConfig) else LOCK_DEFAULT
     exact = out.meta.get("exact_frames", [])
     free = Motion(out.local_rotmats, out.transl, out.skeleton, out.fps, out.valid, {**out.meta, "exact_frames": []})
@@ -144,7 +154,7 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     locked.meta["foot_lock"]["exact_frames_held"] = False
     locked.meta["foot_lock"]["capture_plants"] = {**CAPTURE_PLANT.to_dict(),
                                                   "allowed_fraction": allowed.mean(axis=0).round(4).tolist()}
-    return floor_contact_motion(locked, floor) if floor is not None else locked
+    return lifted(locked)
 
 
 def refine(motion: Motion, scene=None, *, every: int = DEFAULT_EVERY, usable: np.ndarray | None = None,
