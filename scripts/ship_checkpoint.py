@@ -3,7 +3,11 @@
     python scripts/ship_checkpoint.py RUN_DIR [RUN_DIR ...] --corpus CORPUS_DIR [--benchmark results.json]
 
 A model trained in stages (a first run, then runs started from it with ``--init``) is given as
-its runs in order. Reads the last run's ``checkpoint.pt`` (written by ``scripts/train_corpus.py``;
+its runs in order. Stages whose runs are no longer at hand (a checkpoint fine-tuned from the
+shipped one) are taken from the previous data card (``--previous-card``): their sections, data
+line and commands are carried over, and the runs given are the later stages. Dataset options
+that the checkpoint does not keep (``--short-clips``, ``--balance-sources``, the augmentations)
+are spelled out with ``--stage-args``. Reads the last run's ``checkpoint.pt`` (written by ``scripts/train_corpus.py``;
 the training stages it carries give every stage's settings) and every run's ``log.jsonl``, and
 writes
 
@@ -37,14 +41,56 @@ def stage_command(k: int, tcfg: dict, rf: float) -> str:
     init = f" --init runs/stage{k}/model.safetensors" if k else ""
     return (f"python scripts/train_corpus.py CORPUS --out runs/stage{k + 1}{init} --steps {tcfg['steps']} "
             f"--lr {tcfg['lr']} --warmup-steps {tcfg['warmup_steps']} --lambda-foot {tcfg.get('lambda_foot', 0.0)} "
-            f"--lambda-acc {tcfg.get('lambda_acc', 0.0)} --furniture FURNITURE_DIR --room-fraction {rf}")
+            f"--lambda-acc {tcfg.get('lambda_acc', 0.0)}"
+            + (f" --furniture FURNITURE_DIR --room-fraction {rf}" if rf > 0 else ""))
 
 
-def rebuild_command(tcfgs: list[dict], rf: float) -> str:
-    runs = " ".join(f"runs/stage{k + 1}" for k in range(len(tcfgs)))
-    return " && ".join(["python scripts/build_corpus.py MOCAP_DIR CORPUS"]
-                       + [stage_command(k, t, rf) for k, t in enumerate(tcfgs)]
-                       + [f"python scripts/ship_checkpoint.py {runs} --corpus CORPUS"])
+def rebuild_command(tcfgs: list[dict], rf: float, previous: list[str] | None = None, stage_args: str = "",
+                    corpus: str = "CORPUS", data: str = "") -> str:
+    """The commands that rebuild the checkpoint: ``previous`` (the earlier stages' commands of the
+    previous card, corpus build first) and then the stages of ``tcfgs`` not among them."""
+    previous = previous or []
+    first = sum(1 for c in previous if "train_corpus.py" in c)
+    runs = " ".join(f"runs/stage{k + 1}" for k in range(first, len(tcfgs)))
+    new = [stage_command(k, t, rf).replace(" CORPUS ", f" {corpus} ") + (f" {stage_args}" if stage_args else "")
+           for k, t in enumerate(tcfgs) if k >= first]
+    build = ["python scripts/mocap_root.py MOCAP_DIR DATASET2_FULL_DIR MOCAP4_DIR",
+             f"python scripts/build_corpus.py MOCAP4_DIR {corpus}"] if previous else \
+        ["python scripts/build_corpus.py MOCAP_DIR CORPUS"]
+    card = f" --previous-card PREVIOUS_CARD.md --room-fraction {rf:g}" if previous else ""
+    extra = (f' --stage-args "{stage_args}"' if stage_args else "") + (f' --data "{data}"' if data else "")
+    return " && ".join([c for c in previous if not c.startswith("python scripts/ship_checkpoint.py")] + build + new
+                       + [f"python scripts/ship_checkpoint.py {runs} --corpus {corpus}{card}{extra}"])
+
+
+def _stages(a: int, b: int) -> str:
+    return f"stage {a}" if a == b else f"stages {a}-{b}"
+
+
+def previous_card(path: Path) -> dict:
+    """The parts of a previous data card that later stages carry over: its stage sections, its
+    motion data line and its reproduce commands."""
+    lines = path.read_text().splitlines()
+    stages, cur, data, scenes, commands, in_code = [], None, None, None, [], False
+    for line in lines:
+        if line.startswith("### Stage "):
+            cur = [line]
+            stages.append(cur)
+            continue
+        if line.startswith("## "):
+            cur = None
+        if cur is not None:
+            cur.append(line)
+        if line.startswith("- Motion") and data is None:
+            data = line
+        if line.startswith("- Scenes") and scenes is None:
+            scenes = line
+        if line.startswith("```"):
+            in_code = not in_code
+            continue
+        if in_code and line.startswith("python "):
+            commands.append(line)
+    return {"stages": stages, "data": data, "scenes": scenes, "commands": commands}
 
 
 def loss_table(recs: list[dict], every: int) -> list[str]:
@@ -58,18 +104,26 @@ def loss_table(recs: list[dict], every: int) -> list[str]:
     return rows
 
 
-def stage_text(k: int, tcfg: dict, cfg, recs: list[dict]) -> list[str]:
+def stage_text(k: int, tcfg: dict, cfg, recs: list[dict], planned: int | None = None,
+               stage_args: str = "") -> list[str]:
     minutes = sum(r["s_per_step"] for r in recs) * tcfg["log_every"] / 60
     start = "from random weights" if k == 0 else f"from the EMA weights of stage {k}, with a fresh optimizer"
+    planned = planned or tcfg["steps"]
+    sched = f"linear decay to 0 at {planned:,}" + (f", stopped at {tcfg['steps']:,}" if planned != tcfg["steps"] else "")
+    extra = []
+    if tcfg.get("lambda_pen"):
+        extra.append(f"{tcfg['lambda_pen']} L_pen (scene penetration)")
     return [
         f"### Stage {k + 1}: {tcfg['steps']:,} steps, {start}",
-        f"AdamW, lr {tcfg['lr']} (warm-up {tcfg['warmup_steps']}, linear decay to 0 at {tcfg['steps']:,}), "
+        f"AdamW, lr {tcfg['lr']} (warm-up {tcfg['warmup_steps']}, {sched}), "
         f"weight decay {tcfg['weight_decay']}, clip {tcfg['grad_clip']}, EMA decay {tcfg['ema_decay']}; losses "
         f"L_simple + {tcfg['lambda_joints']} L_joints + {tcfg['lambda_vel']} L_vel + {tcfg.get('lambda_acc', 0.0)} "
-        f"L_acc (joint acceleration) + {tcfg.get('lambda_foot', 0.0)} L_foot (MDM's foot contact); keys: regular "
+        f"L_acc (joint acceleration) + {tcfg.get('lambda_foot', 0.0)} L_foot (MDM's foot contact)"
+        f"{''.join(' + ' + e for e in extra)}; keys: regular "
         f"intervals with p = {tcfg['p_interval']}, the autoregressive prefix with p = {tcfg['p_prefix']}, random "
         f"otherwise; noise-aware keys l ~ U(0, {tcfg['noise_max']}), T* = {cfg.t_star}; scene dropped with "
-        f"p = {tcfg['p_drop_scene']}. It took {minutes:.0f} min.",
+        f"p = {tcfg['p_drop_scene']}.{' Data options: `' + stage_args + '`.' if stage_args else ''} "
+        f"It took {minutes:.0f} min.",
         "",
         *loss_table(recs, max(500, tcfg["steps"] // 16)),
         "",
@@ -83,17 +137,30 @@ def main() -> None:
     ap.add_argument("--benchmark", type=Path)
     ap.add_argument("--room-fraction", type=float, default=0.3)
     ap.add_argument("--machine", default="2-core x86_64 CPU, torch 2.13.0, 2 threads")
+    ap.add_argument("--previous-card", type=Path, help="the data card of the checkpoint the first given run started "
+                                                       "from: the earlier stages come from it")
+    ap.add_argument("--stage-args", default="", help="train_corpus.py options of the given runs that the checkpoint "
+                                                     "does not keep (e.g. '--short-clips 30 --balance-sources 0.7')")
+    ap.add_argument("--data", default="", help="a line on the given runs' data (with --previous-card)")
     args = ap.parse_args()
 
     ck = load_checkpoint(args.runs[-1] / "checkpoint.pt")
     cfg, tcfg = ck["model_config_obj"], ck["train_config"]
-    tcfgs = [h["train_config"] for h in training_history(ck)]      # the stages the weights carry
-    if len(tcfgs) != len(args.runs):
-        raise SystemExit(f"{args.runs[-1]} was trained in {len(tcfgs)} stage(s); give that many runs, first stage first")
-    logs = [[json.loads(line) for line in (r / "log.jsonl").read_text().splitlines() if line.strip()]
-            for r in args.runs]
-    step = sum(t["steps"] for t in tcfgs)
-    rebuild = rebuild_command(tcfgs, args.room_fraction)
+    history = training_history(ck)                                  # the stages the weights carry
+    # a chunked run stops before its schedule's end: the steps it took, not those it planned
+    history[-1] = {**history[-1], "steps": int(ck["step"])}
+    tcfgs = [h["train_config"] for h in history]
+    prev = previous_card(args.previous_card) if args.previous_card else \
+        {"stages": [], "data": None, "scenes": None, "commands": []}
+    n_prev = len(prev["stages"])
+    if n_prev + len(args.runs) != len(tcfgs):
+        raise SystemExit(f"{args.runs[-1]} was trained in {len(tcfgs)} stage(s); the previous card gives {n_prev}: "
+                         f"give the other {len(tcfgs) - n_prev} run(s), first stage first")
+    logs = [None] * n_prev + [[json.loads(line) for line in (r / "log.jsonl").read_text().splitlines() if line.strip()]
+                              for r in args.runs]
+    step = sum(int(h["steps"]) for h in history)
+    rebuild = rebuild_command(tcfgs, args.room_fraction, prev["commands"] if n_prev else None, args.stage_args,
+                              corpus="CORPUS" if not n_prev else "CORPUS4", data=args.data)
     corpus = json.loads((args.corpus / "corpus.json").read_text())
     train_tot = corpus["totals"]["splits"]["train"]
     export_safetensors(SHIPPED_CHECKPOINT, ck, dtype=torch.float16,
@@ -107,12 +174,21 @@ def main() -> None:
         f"(decay {tcfg['ema_decay']}), stored as float16, run in float32.",
         "",
         "## Data",
-        f"- Motion: the train split of the corpus of `scripts/build_corpus.py` over Bandai-Namco dataset 1 and the "
-        f"dataset-2 sample, CMU 01_01 and HDM05 (`scenemi/assets/corpus_split.json` fixes the split by clip): "
-        f"{train_tot['clips']} clips, {train_tot['frames']:,} frames at 30 fps, {train_tot['windows']:,} windows of "
-        f"121 frames with their mirror images.",
-        f"- Scenes: {args.room_fraction:.0%} of the windows (fixed by their seed) in a synthetic room of "
-        "`scenemi.data.rooms` from the BlendSwap CC0 furniture of Sweet Home 3D; the others without scene.",
+        *([f"- Motion: the train split of the corpus of `scripts/build_corpus.py` over Bandai-Namco dataset 1 and the "
+           f"dataset-2 sample, CMU 01_01 and HDM05 (`scenemi/assets/corpus_split.json` fixes the split by clip): "
+           f"{train_tot['clips']} clips, {train_tot['frames']:,} frames at 30 fps, {train_tot['windows']:,} windows of "
+           f"121 frames with their mirror images."] if not n_prev else
+          [prev["data"].replace("- Motion:", f"- Motion, {_stages(1, n_prev)}:"),
+           f"- Motion, {_stages(n_prev + 1, len(tcfgs))}: the train split of the corpus given ({train_tot['clips']:,} "
+           f"clips, {train_tot['frames']:,} frames at 30 fps, {train_tot['windows']:,} windows of 121 frames with "
+           f"their mirror images){'; ' + args.data if args.data else ''}."]),
+        (f"- Scenes: {args.room_fraction:.0%} of the windows (fixed by their seed) in a synthetic room of "
+         "`scenemi.data.rooms` from the BlendSwap CC0 furniture of Sweet Home 3D; the others without scene."
+         if not n_prev else
+         prev["scenes"].replace("- Scenes:", f"- Scenes, {_stages(1, n_prev)}:") + "\n"
+         f"- Scenes, {_stages(n_prev + 1, len(tcfgs))}: "
+         + (f"{args.room_fraction:.0%} of the windows in a synthetic room." if args.room_fraction > 0
+            else "no rooms (the scene branch keeps what the earlier stages learnt).")),
         "- No sitting, lying on furniture or object interaction is in the mocap: the scene branch has seen "
         "walking, running, gestures, squats and lying on the floor beside furniture only.",
         "",
@@ -121,7 +197,10 @@ def main() -> None:
         "",
         "## Training",
         "",
-        *[line for k, (t, r) in enumerate(zip(tcfgs, logs)) for line in stage_text(k, t, cfg, r)],
+        *[line for st in prev["stages"] for line in st],
+        *[line for k, (t, r) in enumerate(zip(tcfgs, logs)) if k >= n_prev
+          for line in stage_text(k, {**t, "steps": int(history[k]["steps"])}, cfg, r, planned=t["steps"],
+                                 stage_args=args.stage_args)],
         "## Reproduce",
         "```",
         *rebuild.split(" && "),

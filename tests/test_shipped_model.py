@@ -131,17 +131,18 @@ def test_cli_sample_uses_the_shipped_model(tmp_path, fixtures, monkeypatch):
 
 
 def test_manifest_rebuild_matches_the_stages(shipped):
-    """The manifest's rebuild command is the one derived from the stages stored in the shipped
-    file (a stale manifest or card after a re-train fails here)."""
-    from helpers import load_script
+    """The manifest's entry is that of the shipped file (its sha256), and its rebuild command has
+    one training command per stage the file carries, with that stage's steps and learning rate,
+    each later stage starting from the one before (a stale manifest after a re-train fails here)."""
+    from scenemi.core.io import sha256_file
 
-    ship = load_script("scripts/ship_checkpoint.py")
     stages = training_history(load_checkpoint(SHIPPED_CHECKPOINT))
-    cmd = ship.rebuild_command([h["train_config"] for h in stages], 0.3)
     entry = json.loads((ASSET_DIR / "MANIFEST.json").read_text())["assets"][SHIPPED_CHECKPOINT.name]
-    assert entry["rebuild"] == cmd
-    parts = cmd.split(" && ")
-    assert len(parts) == len(stages) + 2
-    for k in range(1, len(stages)):                     # every later stage starts from the one before
-        assert f"--init runs/stage{k}/model.safetensors" in parts[k + 1]
-    assert "--init" not in parts[1]
+    assert entry["sha256"] == sha256_file(SHIPPED_CHECKPOINT)
+    train = [c for c in entry["rebuild"].split(" && ") if "scripts/train_corpus.py" in c]
+    assert len(train) == len(stages)
+    for k, (cmd, st) in enumerate(zip(train, stages)):
+        tc = st["train_config"]
+        assert f"--steps {tc['steps']} " in cmd and f"--lr {tc['lr']} " in cmd, (k, cmd)
+        assert ("--init" not in cmd) if k == 0 else (f"--init runs/stage{k}/model.safetensors" in cmd)
+    assert entry["rebuild"].split(" && ")[-1].startswith("python scripts/ship_checkpoint.py")
