@@ -179,7 +179,8 @@ def main() -> None:
            f"{train_tot['clips']} clips, {train_tot['frames']:,} frames at 30 fps, {train_tot['windows']:,} windows of "
            f"121 frames with their mirror images."] if not n_prev else
           [prev["data"].replace("- Motion:", f"- Motion, {_stages(1, n_prev)}:"),
-           f"- Motion, {_stages(n_prev + 1, len(tcfgs))}: the train split of the corpus given ({train_tot['clips']:,} "
+           f"- Motion, {_stages(n_prev + 1, len(tcfgs))}: the train split of the 4x corpus (`scripts/mocap_root.py`, "
+           f"then `scripts/build_corpus.py`: {train_tot['clips']:,} "
            f"clips, {train_tot['frames']:,} frames at 30 fps, {train_tot['windows']:,} windows of 121 frames with "
            f"their mirror images){'; ' + args.data if args.data else ''}."]),
         (f"- Scenes: {args.room_fraction:.0%} of the windows (fixed by their seed) in a synthetic room of "
