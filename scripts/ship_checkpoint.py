@@ -109,7 +109,9 @@ def stage_text(k: int, tcfg: dict, cfg, recs: list[dict], planned: int | None = 
     minutes = sum(r["s_per_step"] for r in recs) * tcfg["log_every"] / 60
     start = "from random weights" if k == 0 else f"from the EMA weights of stage {k}, with a fresh optimizer"
     planned = planned or tcfg["steps"]
-    sched = f"linear decay to 0 at {planned:,}" + (f", stopped at {tcfg['steps']:,}" if planned != tcfg["steps"] else "")
+    sched = f"linear decay to 0 at {planned:,}"
+    if planned != tcfg["steps"]:
+        sched += f", stopped at {tcfg['steps']:,}"
     extra = []
     if tcfg.get("lambda_pen"):
         extra.append(f"{tcfg['lambda_pen']} L_pen (scene penetration)")

@@ -153,8 +153,8 @@ def wall_continuation(mask: np.ndarray, top_z: float, points_world: np.ndarray, 
     region's top height, m). ``upright_depth``: the region's depth standing on its contacts
     (:func:`stages.depth.column_depth`); points inside the mask more than ``WALL_BEHIND_M``
     beyond it are left out: they lie behind the region (seen past it from another frame), and a
-    wall behind a sofa would otherwise make the sofa a wall. Returns {"verdict": "wall" | "standing" | "undecided", "points",
-    "points_above", "on_surface", "why"}."""
+    wall behind a sofa would otherwise make the sofa a wall. Returns {"verdict": "wall" |
+    "standing" | "undecided", "points", "points_above", "on_surface", "why"}."""
     out = {"verdict": "undecided", "points": 0, "points_above": 0, "on_surface": None, "why": ""}
     H, W = mask.shape
     uv, z = _project(np.asarray(points_world, np.float64), K, cam2world)
