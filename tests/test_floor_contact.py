@@ -68,7 +68,10 @@ def test_refine_command_lifts_sunken_keys_unless_told_not_to(tmp_path, capsys):
         out_path = tmp_path / f"out{len(flag)}.npz"
         assert main(["refine", "--motion", str(src), "--steps", "10", "--no-progress", "--out", str(out_path)]
                     + flag) == 0
-        json.loads(capsys.readouterr().out)
+        printed = json.loads(capsys.readouterr().out)
+        assert (printed["floor_contact"] is False) == bool(flag)
+        if not flag:
+            assert printed["floor_contact"]["max_lift_m"] > 0.03     # it says how far it lifted the body
         res = load_motion(out_path)
         lows[bool(flag)] = _lowest(res, body)[res.valid].min()
     assert lows[False] > -1e-3 and lows[True] < -0.02, lows

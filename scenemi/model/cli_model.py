@@ -182,7 +182,8 @@ def _refine(args) -> dict:
             "windows": out.meta["windows"], "scene": out.meta["scene"], "steps": args.steps,
             "seconds": round(secs, 2), "device": str(bundle.device),
             "input_jitter_m": round(keys["noise"]["jitter_rms_m"], 4),
-            "key_departure_m": round(out.meta["key_departure_m"], 4)}
+            "key_departure_m": round(out.meta["key_departure_m"], 4),
+            "floor_contact": out.meta.get("floor_contact", False)}
 
 
 def _sample(args) -> dict:
