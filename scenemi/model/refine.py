@@ -124,37 +124,27 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     from scenemi.model.floor import FloorContactConfig, floor_contact_motion
     from scenemi.model.footlock import DEFAULT as LOCK_DEFAULT
     from scenemi.model.footlock import foot_lock_motion
-    from scenemi.model.sampler import inbetween
+    from scenemi.model.sampler import _config, inbetween
 
-    lock = kwargs.pop("foot_lock", True)
-    floor = kwargs.pop("floor_contact", False)
-    floor = floor if isinstance(floor, FloorContactConfig) else FLOOR_DEFAULT if floor else None
+    lock = _config(kwargs.pop("foot_lock", True), FootLockConfig, LOCK_DEFAULT)
+    floor = _config(kwargs.pop("floor_contact", False), FloorContactConfig, FLOOR_DEFAULT)
     out = inbetween(keys, key_frames, scene=scene, foot_lock=False, floor_contact=False, **kwargs)
-
-    def lifted(m: Motion) -> Motion:
-        # noisy keys are not the user's exact poses: the lift applies at every frame
-        if floor is None:
-            return m
-        res = floor_contact_motion(Motion(m.local_rotmats, m.transl, m.skeleton, m.fps, m.valid,
-                                          {**m.meta, "exact_frames": []}), floor)
-        res.meta["exact_frames"] = m.meta.get("exact_frames", [])
-        return res
-
     k = np.asarray(key_frames)
     out.valid = np.zeros(len(out), bool)
     out.valid[k.min():k.max() + 1] = True   # before the first / after the last key the model only extrapolates
-    if lock is False or lock is None:
-        return lifted(out)
-    cfg = lock if isinstance(lock, FootLockConfig) else LOCK_DEFAULT
+    # noisy keys are not the user's exact poses: no frame is held by the clean-ups
     exact = out.meta.get("exact_frames", [])
-    free = Motion(out.local_rotmats, out.transl, out.skeleton, out.fps, out.valid, {**out.meta, "exact_frames": []})
-    allowed = capture_plants(keys if evidence is None else evidence)
-    locked = foot_lock_motion(free, cfg, allowed)
-    locked.meta["exact_frames"] = exact
-    locked.meta["foot_lock"]["exact_frames_held"] = False
-    locked.meta["foot_lock"]["capture_plants"] = {**CAPTURE_PLANT.to_dict(),
-                                                  "allowed_fraction": allowed.mean(axis=0).round(4).tolist()}
-    return lifted(locked)
+    res = Motion(out.local_rotmats, out.transl, out.skeleton, out.fps, out.valid, {**out.meta, "exact_frames": []})
+    if lock is not None:
+        allowed = capture_plants(keys if evidence is None else evidence)
+        res = foot_lock_motion(res, lock, allowed)
+        res.meta["foot_lock"]["exact_frames_held"] = False
+        res.meta["foot_lock"]["capture_plants"] = {**CAPTURE_PLANT.to_dict(),
+                                                   "allowed_fraction": allowed.mean(axis=0).round(4).tolist()}
+    if floor is not None:
+        res = floor_contact_motion(res, floor)
+    res.meta["exact_frames"] = exact
+    return res
 
 
 def refine(motion: Motion, scene=None, *, every: int = DEFAULT_EVERY, usable: np.ndarray | None = None,

@@ -108,11 +108,15 @@ def region_top_height(mask: np.ndarray, fdepth: np.ndarray, rays: np.ndarray, ca
     image); NaN when no column reaches the floor."""
     from stages.depth import column_depth
 
-    d = column_depth(mask, fdepth, rays, cam2world)
-    ok = np.isfinite(d)
+    return top_height(column_depth(mask, fdepth, rays, cam2world), rays, cam2world)
+
+
+def top_height(upright_depth: np.ndarray, rays: np.ndarray, cam2world: np.ndarray) -> float:
+    """:func:`region_top_height` from the region's depth standing on its contacts (NaN outside)."""
+    ok = np.isfinite(upright_depth)
     if not ok.any():
         return float("nan")
-    z = (rays[ok] * d[ok, None]) @ cam2world[2, :3] + cam2world[2, 3]
+    z = (rays[ok] * upright_depth[ok, None]) @ cam2world[2, :3] + cam2world[2, 3]
     return float(np.percentile(z, 98))
 
 
@@ -230,6 +234,8 @@ def split_by_structure(regions: list, fdepth: np.ndarray, K: np.ndarray, cams: n
     lying on the floor (plane + parallax against a later frame) or the foot of a wall (the SfM
     cloud's surface goes on above it). Returns (kept, records of every test: the region's box
     at working scale, verdict, why, measurements)."""
+    from stages.depth import column_depth
+
     from . import structure as S
 
     h, w = fdepth.shape
@@ -237,15 +243,13 @@ def split_by_structure(regions: list, fdepth: np.ndarray, K: np.ndarray, cams: n
     load_frame, load_person = S.frame_loaders(frames_dir, person_dir, (w, h))
     keep, records = [], []
     for r in regions:
-        flat = S.floor_parallax(r[0], fdepth, rays, K, cams, load_frame, load_person)
+        up = column_depth(r[0], fdepth, rays, cams[0])        # standing on its contacts: both tests use it
+        flat = S.floor_parallax(r[0], fdepth, rays, K, cams, load_frame, load_person, upright_depth=up)
         wall = None
         if flat["verdict"] != "floor" and sfm_points is not None and len(sfm_points):
-            from stages.depth import column_depth
-
-            top = region_top_height(r[0], fdepth, rays, cams[0])
+            top = top_height(up, rays, cams[0])
             if np.isfinite(top):
-                wall = S.wall_continuation(r[0], top, sfm_points, K, cams[0],
-                                           column_depth(r[0], fdepth, rays, cams[0]))
+                wall = S.wall_continuation(r[0], top, sfm_points, K, cams[0], up)
         verdict = "floor" if flat["verdict"] == "floor" else "wall" if wall and wall["verdict"] == "wall" else \
             "standing" if "standing" in (flat["verdict"], wall and wall["verdict"]) else "undecided"
         why = flat["why"] if verdict == "floor" else wall["why"] if verdict == "wall" else \

@@ -72,10 +72,12 @@ def _sample(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 
 def floor_parallax(mask: np.ndarray, fdepth: np.ndarray, rays: np.ndarray, K: np.ndarray, cams: np.ndarray,
-                   load_frame, load_person=None, offsets=FRAME_OFFSETS) -> dict:
+                   load_frame, load_person=None, offsets=FRAME_OFFSETS,
+                   upright_depth: np.ndarray | None = None) -> dict:
     """Test 1 of the module doc for one region (working-scale ``mask``, ``fdepth``, ``rays``,
     ``K``; ``cams`` (T, 4, 4) cam2world; ``load_frame(t)`` a grey working-scale frame as float,
-    ``load_person(t)`` its person mask or None). Returns {"verdict": "floor" | "standing" |
+    ``load_person(t)`` its person mask or None; ``upright_depth`` the region's
+    :func:`stages.depth.column_depth` when the caller has it). Returns {"verdict": "floor" | "standing" |
     "undecided", "frame", "parallax_px", "ncc_floor", "ncc_upright", "pixels", "why"}."""
     from stages.depth import column_depth
 
@@ -85,7 +87,9 @@ def floor_parallax(mask: np.ndarray, fdepth: np.ndarray, rays: np.ndarray, K: np
     if len(vs) > MAX_PIXELS:
         keep = np.linspace(0, len(vs) - 1, MAX_PIXELS).round().astype(int)
         vs, us = vs[keep], us[keep]
-    du = column_depth(mask, fdepth, rays, cams[0])[vs, us]
+    if upright_depth is None:
+        upright_depth = column_depth(mask, fdepth, rays, cams[0])
+    du = upright_depth[vs, us]
     df = fdepth[vs, us]
     ok = np.isfinite(du) & np.isfinite(df)
     if ok.sum() < MIN_PIXELS:
