@@ -4,7 +4,7 @@
         [--furniture FURNITURE_DIR] [--room-fraction 0.5] [--resume runs/cpu/checkpoint.pt]
         [--threads N] [--init scenemi/assets/scenemi_cpu.safetensors] [--max-minutes M]
         [--aug-bones 0.1 0.05] [--aug-speed 0.8 1.25] [--rooms ROOMS.jsonl] [--balance-sources 0.5]
-        [--lambda-pen 20] [--shortcut-boost 5] [--short-clips 30]
+        [--lambda-pen 20] [--shortcut-boost 5] [--short-clips 30] [--grid-centre keys]
 
 A chunk: ``--max-minutes`` stops the run with a resumable ``checkpoint.pt`` (and the EMA weights
 exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly, given
@@ -65,6 +65,11 @@ def main() -> None:
     ap.add_argument("--short-clips", type=int, metavar="MIN_FRAMES",
                     help="train on clips shorter than a window too, from this many frames: one window each, "
                          "held at its last pose, the losses on its real frames only (HDM05's takes are mostly 1-4 s)")
+    ap.add_argument("--grid-centre", choices=("first", "keys"),
+                    help="centre the occupancy grid on the window's first pelvis (the paper's, the presets') or "
+                         "on the box of its keys' pelvis (a 4 s walk leaves the first); with --init the new "
+                         "layer that tells the network where its grid is starts at zero. Default: the "
+                         "checkpoint's with --resume / --init, else the preset's")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--device")
     args = ap.parse_args()
@@ -91,8 +96,16 @@ def main() -> None:
     # key masks, noise and diffusion steps are drawn afresh every step anyway; so the scenes need
     # not be kept: each holds an open3d RaycastingScene, and with every room of 211 steps alive
     # (some 1,700) open3d segfaulted in that constructor
+    from scenemi.model.checkpoint import load_checkpoint
+    from scenemi.model.nn import get_config
+
+    model_config = get_config(args.config)
+    if args.resume or args.init:
+        model_config = load_checkpoint(args.resume or args.init)["model_config_obj"]
+    if args.grid_centre:
+        model_config = model_config.replace(grid_centre=args.grid_centre)
     ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=64,
-                       min_frames=args.short_clips)
+                       min_frames=args.short_clips, grid_centre=model_config.grid_centre)
     stats = None if (args.resume or args.init) else corpus_stats(args.corpus)
     tcfg = TRAIN_PRESETS[args.config].replace(steps=args.steps, batch_size=args.batch_size, lr=args.lr,
                                               save_every=args.save_every, lambda_foot=args.lambda_foot,
@@ -104,12 +117,10 @@ def main() -> None:
     if args.aug_speed:
         tcfg = tcfg.replace(aug_speed_min=args.aug_speed[0], aug_speed_max=args.aug_speed[1])
     if args.resume:   # a chunk continues with the run's own settings
-        from scenemi.model.checkpoint import load_checkpoint
-
         tcfg = TrainConfig.of_checkpoint(load_checkpoint(args.resume), args.resume) or tcfg
         if args.steps:
             tcfg = tcfg.replace(steps=args.steps)
-    summary = train(ds, None if args.resume else args.config, tcfg, args.out, resume=args.resume, init=args.init,
+    summary = train(ds, None if args.resume else model_config, tcfg, args.out, resume=args.resume, init=args.init,
                     device=args.device, stats=stats,
                     max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes)
     summary.pop("bundle", None)

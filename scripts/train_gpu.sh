@@ -12,7 +12,9 @@
 # OUT/checkpoint.pt continues where it stopped, with its own settings. DEVICE=cpu runs it here.
 # ROOMS=rooms.jsonl (scripts/build_rooms.py) reads rooms placed beforehand, shortcut rooms drawn
 # SHORTCUT_BOOST times as often (default 5); LAMBDA_PEN sets the scene-penetration loss (default 0);
-# SHORT_CLIPS=30 trains on clips shorter than a window too (held at their last pose).
+# SHORT_CLIPS=30 trains on clips shorter than a window too (held at their last pose);
+# GRID_CENTRE=keys centres the network's occupancy grid on the window's keys (a fresh run; a resumed
+# one keeps its checkpoint's).
 set -euo pipefail
 CORPUS=$1; FURNITURE=$2; OUT=$3; MINUTES=$4; CONFIG=${5:-cpu}; BATCH=${6:-128}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
@@ -32,6 +34,7 @@ if [ -f "$OUT/checkpoint.pt" ]; then
 else
   ARGS+=(--config "$CONFIG" --steps 200000 --batch-size "$BATCH" --lr 3e-4 --warmup-steps 500
          --aug-bones 0.1 0.05 --aug-speed 0.8 1.25 --lambda-pen "${LAMBDA_PEN:-0}")
+  if [ -n "${GRID_CENTRE:-}" ]; then ARGS+=(--grid-centre "$GRID_CENTRE"); fi
 fi
 # the dataset's own options, on a fresh run and a resumed one alike (a resumed run must see the same windows)
 if [ -n "${SHORT_CLIPS:-}" ]; then ARGS+=(--short-clips "$SHORT_CLIPS"); fi

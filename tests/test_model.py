@@ -234,7 +234,7 @@ class KeyInterpolator(torch.nn.Module):
         self.cfg = cfg
         self.dummy = torch.nn.Parameter(torch.zeros(1))
 
-    def encode_scene(self, occ):
+    def encode_scene(self, occ, grid_centre=None):
         return torch.zeros(occ.shape[0], self.cfg.vit_out)
 
     def forward(self, x, t, mask, bps, shape, scene_emb, keep):

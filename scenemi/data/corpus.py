@@ -500,7 +500,7 @@ class CorpusWindows(MotionWindowDataset):
             must be deterministic in its seed). None: no scene (c_g dropped, zero BPS).
         cache: keep computed items in memory (about 0.25 MB a window, so off by default: the
             reference corpus's 2,418 train windows would hold 0.6 GB).
-        body, signed, min_frames: as :class:`MotionWindowDataset`.
+        body, signed, min_frames, grid_centre: as :class:`MotionWindowDataset`.
 
     Clips shorter than a window give no window, unless ``min_frames``. ``window_info(i)`` tells which clip, start and
     mirror an item comes from.
@@ -509,7 +509,7 @@ class CorpusWindows(MotionWindowDataset):
     def __init__(self, out_dir, split="train", window: int | None = None, stride: int | None = None,
                  mirror: bool | None = None, scene_fn: Callable[[Motion, int], Scene | None] | None = None,
                  scene_cache: int = 256, cache: bool = False, body=None, signed: bool | None = None,
-                 min_frames: int | None = None):
+                 min_frames: int | None = None, grid_centre: str = "first"):
         info = read_corpus(out_dir)
         params = info.get("params", {})
         window = int(params.get("window", 121) if window is None else window)
@@ -529,7 +529,7 @@ class CorpusWindows(MotionWindowDataset):
                 motions.append(Motion(L, tr, sk, m.fps, m.valid.copy(), {**m.meta, "mirrored": True}))
                 self._keys.append((cid, True))
         super().__init__(motions, None, window, stride, cache=cache, body=body, signed=signed,
-                         fps=float(params.get("fps", 30.0)), min_frames=min_frames)
+                         fps=float(params.get("fps", 30.0)), min_frames=min_frames, grid_centre=grid_centre)
         self.scene_fn = scene_fn
         self.scene_cache = int(scene_cache)
         self._scenes: OrderedDict[tuple, Scene | None] = OrderedDict()

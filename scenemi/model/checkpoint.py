@@ -107,9 +107,14 @@ class ModelBundle:
         return cls(net, config, stats or Stats.identity())
 
 
+#: configuration keys added after checkpoints were written, with the value those checkpoints meant
+ADDED_KEYS = {ModelConfig: {"grid_centre": "first"}}
+
+
 def _check_config(path, d, cls=ModelConfig) -> ModelConfig:
     if not isinstance(d, dict):
         raise InputError(path, "checkpoint has no model configuration")
+    d = {**ADDED_KEYS.get(cls, {}), **d}
     known = set(cls.fields())
     unknown = sorted(set(d) - known)
     missing = sorted(known - set(d))
@@ -131,9 +136,30 @@ def compare_configs(path, stored: ModelConfig, requested: ModelConfig) -> None:
         raise InputError(path, f"checkpoint configuration does not match the requested one: {items}")
 
 
-def load_state(path, net: torch.nn.Module, state: dict) -> None:
-    """Load a state dict strictly; mismatching names or shapes -> InputError naming them."""
+#: configuration keys a run may change when it starts from another run's weights (``init``), and
+#: the parameters the change adds (which start at zero, so the network starts as it was)
+UPGRADABLE = {"grid_centre": ("grid_pos.",)}
+
+
+def upgrade_config(path, stored: ModelConfig, requested: ModelConfig) -> tuple[ModelConfig, tuple[str, ...]]:
+    """``(config, new parameter prefixes)`` for a run that starts from ``stored``'s weights with
+    ``requested``'s configuration: they may differ only in :data:`UPGRADABLE` keys (InputError
+    listing the others)."""
+    a, b = stored.to_dict(), requested.to_dict()
+    diff = {k for k in a if k != "name" and a[k] != b[k]}
+    fixed = diff - set(UPGRADABLE)
+    if fixed:
+        compare_configs(path, stored.replace(**{k: b[k] for k in diff - fixed}), requested)
+    new = tuple(p for k in sorted(diff) for p in UPGRADABLE[k])
+    return (requested.replace(name=stored.name) if diff else stored), new
+
+
+def load_state(path, net: torch.nn.Module, state: dict, new: tuple[str, ...] = ()) -> None:
+    """Load a state dict strictly; mismatching names or shapes -> InputError naming them.
+    Parameters whose names start with one of ``new`` may be missing (they keep their init)."""
     own = net.state_dict()
+    if new:
+        state = {**{k: v for k, v in own.items() if k.startswith(new) and k not in state}, **state}
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     shapes = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))

@@ -38,10 +38,11 @@ import torch.nn.functional as F
 
 from scenemi.core.body import NUM_ANCHORS
 from scenemi.core.features import FEATURE_DIM, SHAPE_DIM
-from scenemi.model.scene_features import GRID_SHAPE
+from scenemi.model.scene_features import GRID_HALF_EXTENT, GRID_SHAPE
 
 
 KEY_PRIORS = ("none", "lerp")
+GRID_CENTRES = ("first", "keys")
 
 
 @dataclass(frozen=True)
@@ -63,6 +64,10 @@ class ModelConfig:
     # that interpolation plus a residual (a fresh network is exactly key interpolation); "none":
     # x0 from scratch, as the paper
     key_prior: str = "none"
+    # where the global occupancy grid c_g is centred: "first" on the window's reference pelvis (the
+    # paper's layout; a 4 s walk leaves its +-2.4 m), "keys" on the bounding box of the keys' pelvis
+    # (scene_features.grid_centre_xy), its offset added to the scene embedding by a linear layer
+    grid_centre: str = "first"
     # 1D U-Net
     base_width: int = 64
     dim_mults: tuple = (1, 2, 4)
@@ -99,6 +104,8 @@ class ModelConfig:
             raise ValueError(f"t_star={self.t_star} must be in [0, {self.diffusion_steps})")
         if self.key_prior not in KEY_PRIORS:
             raise ValueError(f"key_prior must be one of {KEY_PRIORS}, got {self.key_prior!r}")
+        if self.grid_centre not in GRID_CENTRES:
+            raise ValueError(f"grid_centre must be one of {GRID_CENTRES}, got {self.grid_centre!r}")
         if self.schedule != "cosine":
             raise ValueError(f"only the cosine schedule is implemented, got {self.schedule!r}")
 
@@ -319,13 +326,25 @@ class SceneMIDenoiser(nn.Module):
         self.shape_mlp = MLP(SHAPE_DIM, (E,), E)
         self.scene_encoder = SceneViT(cfg)
         self.scene_proj = nn.Linear(cfg.vit_out, E)
+        if cfg.grid_centre == "keys":
+            # zero init: a network fine-tuned from a "first" one starts as it was
+            self.grid_pos = nn.Linear(2, cfg.vit_out)
+            nn.init.zeros_(self.grid_pos.weight)
+            nn.init.zeros_(self.grid_pos.bias)
         self.bps_mlp = MLP(NUM_ANCHORS * 3, cfg.bps_hidden, cfg.bps_embed)
         c_in = FEATURE_DIM * (2 if cfg.key_prior == "lerp" else 1) + cfg.bps_embed + 1
         self.unet = TemporalUNet(c_in, FEATURE_DIM, E, cfg.base_width, cfg.dim_mults, cfg.kernel_size, cfg.groups)
 
-    def encode_scene(self, occupancy: torch.Tensor) -> torch.Tensor:
-        """(B, 24, 48, 48) -> (B, vit_out). Independent of the diffusion step: once per window."""
-        return self.scene_encoder(occupancy.float())
+    def encode_scene(self, occupancy: torch.Tensor, grid_centre: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 24, 48, 48) -> (B, vit_out). Independent of the diffusion step: once per window.
+        ``grid_centre`` (B, 2): where the grid is centred (canonical metres), which a
+        ``grid_centre="keys"`` network needs (zeros: the reference pelvis)."""
+        emb = self.scene_encoder(occupancy.float())
+        if self.cfg.grid_centre == "keys":
+            if grid_centre is None:
+                raise ValueError("this network's grid is centred on its keys: encode_scene needs grid_centre (B, 2)")
+            emb = emb + self.grid_pos(grid_centre.to(emb.dtype) / GRID_HALF_EXTENT)
+        return emb
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, mask: torch.Tensor, bps: torch.Tensor,
                 shape: torch.Tensor, scene_emb: torch.Tensor | None, scene_keep: torch.Tensor) -> torch.Tensor:

@@ -69,7 +69,8 @@ from scenemi.core.motion import Motion
 from scenemi.core.scene import Scene, load_scene
 from scenemi.model.seams import DEFAULT as SEAM_DEFAULT
 from scenemi.model.seams import SeamConfig, smooth_seams_motion
-from scenemi.model.scene_features import NO_SCENE_MESSAGE, bps_features, occupancy_grid, scene_has_geometry
+from scenemi.model.scene_features import (NO_SCENE_MESSAGE, bps_features, grid_centre_xy, occupancy_grid,
+                                          scene_has_geometry)
 from scenemi.core.skeleton import NUM_JOINTS, Skeleton, fk_numpy
 from scenemi.model.train import decode_batched, imputation_mask
 
@@ -98,12 +99,19 @@ class WindowBatch:
     offsets: torch.Tensor | None = None     # (B, 22, 3) rest offsets   } for collision
     clearance: torch.Tensor | None = None   # (B, 24, 64, 64) penalty    } guidance
     clearance_lo: torch.Tensor | None = None  # (B, 3) its grid's corner }
+    grid_centre: torch.Tensor | None = None   # (B, 2) where each occupancy grid is centred (None: origin)
 
     def to(self, device) -> "WindowBatch":
         opt = lambda v: None if v is None else v.to(device)  # noqa: E731
         return WindowBatch(*(getattr(self, f).to(device) for f in
                              ("keys", "mask", "bps", "shape", "occupancy", "has_scene")),
-                           opt(self.offsets), opt(self.clearance), opt(self.clearance_lo))
+                           opt(self.offsets), opt(self.clearance), opt(self.clearance_lo), opt(self.grid_centre))
+
+    def centres(self) -> torch.Tensor:
+        """(B, 2) the grids' centres (zeros when not given)."""
+        if self.grid_centre is not None:
+            return self.grid_centre
+        return self.keys.new_zeros(self.keys.shape[0], 2)
 
 
 def guided_x0(net, x_in, t, wb: WindowBatch, scene_emb, guidance: float) -> torch.Tensor:
@@ -188,7 +196,7 @@ def sample_windows(bundle: ModelBundle, wb: WindowBatch, *, steps: int = 100, gu
         generators = [torch.Generator().manual_seed(seed + b) for b in range(B)]
     net.eval()
     x = _randn(generators, (N, FEATURE_DIM), dev)                                 # x_T ~ N(0, I)
-    scene_emb = net.encode_scene(wb.occupancy.float())                           # once per window
+    scene_emb = net.encode_scene(wb.occupancy.float(), wb.centres().float())     # once per window
     push = None
     if collision_guidance > 0 and bool(wb.has_scene.any()):
         if wb.offsets is None or wb.clearance is None or wb.clearance_lo is None:
@@ -228,7 +236,7 @@ def _with_clearance(wb: WindowBatch, states, ws) -> WindowBatch:
         los.append(torch.from_numpy(lo).float())
     off = torch.stack([torch.from_numpy(st.seq.skeleton.offsets).float() for st in states])
     return WindowBatch(wb.keys, wb.mask, wb.bps, wb.shape, wb.occupancy, wb.has_scene, off,
-                       torch.stack(grids), torch.stack(los))
+                       torch.stack(grids), torch.stack(los), wb.grid_centre)
 
 
 def default_t_star(cfg) -> int:
@@ -361,6 +369,7 @@ class _State:
         self.window_seams: list[int] = []  # last frame each window inherited (the previous one's last key)
         self.gen = torch.Generator().manual_seed(int(seq.seed))
         self.shape = shape_feature(seq.skeleton).astype(np.float32)
+        self.grid_centre = bundle.config.grid_centre
         self.body = body
         self.has_scene = scene_has_geometry(seq.scene)
 
@@ -388,10 +397,14 @@ class _State:
         keys = np.zeros((N, FEATURE_DIM), np.float32)
         keys[ki] = encode(Lc, trc, J)
         keys_n = stats.normalise(torch.from_numpy(keys)) * torch.from_numpy(mask[:, None].astype(np.float32))
-        occ = occupancy_grid(seq.scene, R, t)
+        # the grid where the network was trained to expect it: on the reference pelvis, or on the
+        # box of the keys' pelvis (J[:, 0], canonical)
+        centre = (grid_centre_xy(J[:, 0]) if self.grid_centre == "keys" else np.zeros(2, np.float32))
+        occ = occupancy_grid(seq.scene, R, t, centre_xy=centre)
         bps = bps_features(L, tr, seq.skeleton, mask, seq.scene, R, self.body if self.has_scene else None)
         return dict(keys=keys_n, mask=torch.from_numpy(mask), bps=torch.from_numpy(bps),
                     shape=torch.from_numpy(self.shape), occ=torch.from_numpy(occ),
+                    grid_centre=torch.from_numpy(centre),
                     has=torch.tensor(self.has_scene), R=R, t=t, frames=frames, real=real, user=user, L=L, tr=tr)
 
     def commit(self, k: int, w: dict, x_raw: np.ndarray, final_imp: np.ndarray) -> None:
@@ -513,7 +526,8 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
         ws = [st.window(k, bundle.stats) for st in active]
         wb = WindowBatch(torch.stack([w["keys"] for w in ws]), torch.stack([w["mask"] for w in ws]),
                          torch.stack([w["bps"] for w in ws]), torch.stack([w["shape"] for w in ws]),
-                         torch.stack([w["occ"] for w in ws]), torch.stack([w["has"] for w in ws]))
+                         torch.stack([w["occ"] for w in ws]), torch.stack([w["has"] for w in ws]),
+                         grid_centre=torch.stack([w["grid_centre"] for w in ws]))
         if collision_guidance > 0:
             wb = _with_clearance(wb, active, ws)
         x0 = sample_windows(bundle, wb, steps=steps, guidance=guidance, t_star=t_star_eff, eta=eta,

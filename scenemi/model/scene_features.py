@@ -19,6 +19,10 @@ to +y, z up, the floor kept at z = 0. A world point ``p`` maps to ``R @ p + t``.
   that a surface lying exactly on a cell boundary (a floor at z = 0 is the usual one) is not
   marked: the floor is implied by the frame, it is not in the grid.
 * one vectorised scene query for all 55,296 centres (about 20 ms against a mesh).
+* ``centre_xy`` moves the grid horizontally (canonical metres, a multiple of ``VOXEL``): the
+  paper's grid is centred on the window's reference pelvis (``centre_xy = (0, 0)``), which a 4 s
+  walk leaves; a network with ``grid_centre="keys"`` gets one centred on its keys
+  (:func:`grid_centre_xy`) and is told where it is.
 
 Open meshes (a scanned room, a single wall) have no meaningful inside; their sign comes from ray
 parity (see :mod:`scenemi.core.scene`). Pass ``signed=False`` to mark surfaces only.
@@ -68,9 +72,25 @@ def grid_centres(lo, shape) -> np.ndarray:
     return np.stack([X, Y, Z], axis=-1)
 
 
-def cell_centres() -> np.ndarray:
+def cell_centres(centre_xy=(0.0, 0.0)) -> np.ndarray:
     """(24, 48, 48, 3) canonical-frame centres of the grid cells, in the grid's ``[z, y, x]`` order."""
-    return grid_centres((-GRID_HALF_EXTENT, -GRID_HALF_EXTENT, 0.0), GRID_SHAPE)
+    return grid_centres(grid_corner(centre_xy), GRID_SHAPE)
+
+
+def grid_corner(centre_xy=(0.0, 0.0)) -> np.ndarray:
+    """(3,) the (x, y, z) corner of the occupancy grid centred horizontally on ``centre_xy``."""
+    return np.array([centre_xy[0] - GRID_HALF_EXTENT, centre_xy[1] - GRID_HALF_EXTENT, 0.0])
+
+
+def grid_centre_xy(pelvis_xy) -> np.ndarray:
+    """(2,) float32: the centre of the bounding box of canonical pelvis positions ``pelvis_xy``
+    (K, 2+), rounded to whole cells, so that the grid covers where the window goes and its cells
+    stay on the lattice of the reference pelvis. The keys' pelvis at sampling time; in training the
+    truth's over the window's real frames (the key masks are drawn per step, after the grid is
+    cached), whose box the keys' spans approximately."""
+    p = np.asarray(pelvis_xy, np.float64).reshape(-1, np.shape(pelvis_xy)[-1])[:, :2]
+    c = 0.5 * (p.min(0) + p.max(0))
+    return (np.round(c / VOXEL) * VOXEL).astype(np.float32)
 
 
 def _distance(scene: Scene, points: np.ndarray, signed: bool | None) -> np.ndarray:
@@ -97,16 +117,19 @@ def _check_transform(R, t):
     return R, t
 
 
-def occupancy_grid(scene: Scene | None, R, t, signed: bool | None = None) -> np.ndarray:
+def occupancy_grid(scene: Scene | None, R, t, signed: bool | None = None, centre_xy=None) -> np.ndarray:
     """The (24, 48, 48) uint8 occupancy grid of ``scene`` in the canonical frame ``p_c = R p_w + t``.
 
     ``signed``: use the signed distance (inside counts as occupied); default: True for SDF grids
-    and meshes, False for point clouds (which have no inside). An empty scene gives zeros.
+    and meshes, False for point clouds (which have no inside). ``centre_xy``: the grid's
+    horizontal centre in the canonical frame (default the origin, the paper's). An empty scene
+    gives zeros.
     """
     R, t = _check_transform(R, t)
     if not scene_has_geometry(scene):
         return np.zeros(GRID_SHAPE, np.uint8)
-    world = (_CENTRES - t) @ R                       # R^T (c - t), row-vector form
+    centres = _CENTRES if centre_xy is None else cell_centres(centre_xy).reshape(-1, 3)
+    world = (centres - t) @ R                        # R^T (c - t), row-vector form
     occ = _distance(scene, world, signed) < OCC_RADIUS - OCC_EPS
     return occ.reshape(GRID_SHAPE).astype(np.uint8)
 
@@ -156,12 +179,12 @@ class SceneFeatures:
 
 def window_scene_features(local_rotmats, transl, skeleton: Skeleton, key_mask, scene: Scene | None, R, t,
                           body: BodyModel | None = None, signed: bool | None = None,
-                          warn: bool = True) -> SceneFeatures:
+                          warn: bool = True, centre_xy=None) -> SceneFeatures:
     """Both descriptors of one window; logs a warning when the scene has no geometry."""
     has = scene_has_geometry(scene)
     if not has and warn and scene is not None:
         log.warning(NO_SCENE_MESSAGE)
-    occ = occupancy_grid(scene, R, t, signed=signed)
+    occ = occupancy_grid(scene, R, t, signed=signed, centre_xy=centre_xy)
     bps = bps_features(local_rotmats, transl, skeleton, key_mask, scene, R, body)
     return SceneFeatures(occ, bps, has)
 
@@ -194,13 +217,19 @@ def penetration_field(occupancy, margin_cells: int = 1, depth_cells: int = 5):
     return VOXEL * field[:, 0]
 
 
-def sample_field(field, points):
+def sample_field(field, points, centre_xy=None):
     """Trilinear samples (B, P) of grids (B, 24, 48, 48) at canonical-frame points (B, P, 3); zero
-    outside the grid. The grid's ``[z, y, x]`` order and cell centres are those of :func:`cell_centres`."""
+    outside the grid. The grid's ``[z, y, x]`` order and cell centres are those of :func:`cell_centres`,
+    centred on ``centre_xy`` (B, 2) (default the origin)."""
     import torch
 
-    lo = torch.tensor([-GRID_HALF_EXTENT, -GRID_HALF_EXTENT, 0.0])
-    return sample_grid(field, points, lo.expand(field.shape[0], 3), VOXEL)
+    p = torch.as_tensor(points)
+    lo = torch.tensor([-GRID_HALF_EXTENT, -GRID_HALF_EXTENT, 0.0], dtype=p.dtype, device=p.device)
+    lo = lo.expand(field.shape[0], 3)
+    if centre_xy is not None:
+        c = torch.as_tensor(centre_xy, dtype=p.dtype, device=p.device)
+        lo = lo + torch.cat([c, torch.zeros_like(c[:, :1])], 1)
+    return sample_grid(field, p, lo, VOXEL)
 
 
 def sample_grid(field, points, lo, voxel: float):

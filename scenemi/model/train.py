@@ -10,6 +10,8 @@ x               (N, 201) f32      canonicalised motion features (:mod:`scenemi.c
 offsets         (22, 3) f32       the subject skeleton's rest offsets (for FK in the losses)
 shape           (7,) f32          body-shape feature b
 occupancy       (24, 48, 48) u8   global occupancy grid c_g (:mod:`scenemi.model.scene_features`)
+grid_centre     (2,) f32          its horizontal centre in the canonical frame (zeros, or with
+                                  ``grid_centre="keys"`` the centre of the window's pelvis path)
 bps             (N, 64, 3) f32    BPS offsets at *every* frame (the key mask zeroes them)
 has_scene       () bool           False: no geometry, c_g is always dropped and bps is zero
 x_ext           (N + 30, 201) f32 the window and the frames after it (for time warping,
@@ -76,7 +78,7 @@ import torch
 
 from scenemi.core import rotations as rot
 from scenemi.model.checkpoint import (STD_FLOOR, ModelBundle, Stats, compare_configs, export_safetensors, load_checkpoint,
-                         load_state, prior_stages, save_checkpoint, training_history)
+                         load_state, prior_stages, save_checkpoint, training_history, upgrade_config)
 from scenemi.model.augment import EXTRA_FRAMES, AugmentConfig, augment_batch
 from scenemi.model.diffusion import CosineSchedule
 from scenemi.errors import InputError
@@ -86,14 +88,14 @@ from scenemi.core.io.atomic import write_json
 from scenemi.core.motion import Motion
 from scenemi.model.nn import ModelConfig, SceneMIDenoiser, get_config
 from scenemi.core.scene import Scene
-from scenemi.model.scene_features import (bps_features, occupancy_grid, penetration_field, sample_field,
+from scenemi.model.scene_features import (bps_features, grid_centre_xy, occupancy_grid, penetration_field, sample_field,
                                           scene_has_geometry)
 from scenemi.core.metrics import FOOT_HEIGHT_THRESH, FOOT_SPEED_THRESH
 from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, PARENTS, forward_kinematics
 
 log = logging.getLogger("scenemi")
 
-ITEM_KEYS = ("x", "offsets", "shape", "occupancy", "bps", "has_scene", "x_ext", "n_ext", "n_valid")
+ITEM_KEYS = ("x", "offsets", "shape", "occupancy", "grid_centre", "bps", "has_scene", "x_ext", "n_ext", "n_valid")
 
 
 # ----------------------------------------------------------------------------------- datasets
@@ -123,10 +125,14 @@ class MotionWindowDataset(WindowDataset):
         scenes: None, one :class:`Scene` for all motions, or one Scene-or-None per motion.
         cache: keep the computed items in memory (about 0.3 MB a window).
         signed: passed to :func:`scenemi.model.scene_features.occupancy_grid`.
+        grid_centre: where the occupancy grid is centred, as the network's
+            :attr:`~scenemi.model.nn.ModelConfig.grid_centre` (``train`` checks they agree):
+            ``"first"`` the window's first pelvis, ``"keys"`` the box of its pelvis path.
     """
 
     def __init__(self, motions, scenes=None, window: int = 121, stride: int = 30, cache: bool = True,
-                 body=None, signed: bool | None = None, fps: float = 30.0, min_frames: int | None = None):
+                 body=None, signed: bool | None = None, fps: float = 30.0, min_frames: int | None = None,
+                 grid_centre: str = "first"):
         self.motions = list(motions)
         if not self.motions:
             raise InputError(None, "no motions to build a dataset from")
@@ -143,6 +149,10 @@ class MotionWindowDataset(WindowDataset):
             raise ValueError(f"min_frames must be within [2, window = {self.window}], got {min_frames}")
         self.min_frames = None if min_frames is None else int(min_frames)
         self.signed, self._body, self.cache = signed, body, cache
+        from scenemi.model.nn import GRID_CENTRES
+        if grid_centre not in GRID_CENTRES:
+            raise ValueError(f"grid_centre must be one of {GRID_CENTRES}, got {grid_centre!r}")
+        self.grid_centre = grid_centre
         self._cache: dict[int, dict] = {}
         self.index: list[tuple[int, int]] = []
         self._n_valid: dict[int, int] = {}          # index position -> real frames, short windows only
@@ -207,6 +217,7 @@ class MotionWindowDataset(WindowDataset):
         ext = encode(*apply_transform(R, t, m.local_rotmats[e:e + n_more], m.transl[e:e + n_more],
                                       m.joints[e:e + n_more])).astype(np.float32)
         x_ext = np.concatenate([x, ext] + [(ext if n_more else x)[-1:]] * (EXTRA_FRAMES - n_more))
+        centre = (grid_centre_xy(Jc[:nv, 0]) if self.grid_centre == "keys" else np.zeros(2, np.float32))
         item = {
             "x": x_ext[:self.window],          # a view: the cache holds the window's frames once
             "x_ext": x_ext,
@@ -214,7 +225,8 @@ class MotionWindowDataset(WindowDataset):
             "n_valid": np.int64(nv),
             "offsets": m.skeleton.offsets.astype(np.float32),
             "shape": shape_feature(m.skeleton).astype(np.float32),
-            "occupancy": occupancy_grid(scene, R, t, signed=self.signed),
+            "occupancy": occupancy_grid(scene, R, t, signed=self.signed, centre_xy=centre),
+            "grid_centre": centre,
             "bps": bps_features(L, tr, m.skeleton, np.ones(self.window, bool), scene, R, self.body if has else None),
             "has_scene": np.bool_(has),
         }
@@ -422,7 +434,8 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
     bps = batch["bps"].float() * mask[..., None, None].to(torch.float32)
     ctx = autocast if autocast is not None else torch.autocast(dev.type, enabled=False)
     with ctx:
-        scene_emb = net.encode_scene(batch["occupancy"])
+        centre = batch["grid_centre"].float().to(dev) if "grid_centre" in batch else None
+        scene_emb = net.encode_scene(batch["occupancy"], centre)
         pred = net(x_in, t, mask, bps, batch["shape"].float(), scene_emb, keep.float())
     pred = pred.float()
     l_simple = _frame_mean((pred - x0) ** 2, valid)                                      # 6.
@@ -432,7 +445,7 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
     l_vel = _difference_loss(J_pred, J_gt, 1, valid)
     l_foot = foot_contact_loss(J_pred, J_gt, 1.0 / net.cfg.fps, valid)
     l_acc = accel_loss(J_pred, J_gt, valid)
-    l_pen = (penetration_loss(J_pred, J_gt, batch["occupancy"], keep, tcfg.pen_margin_cells, valid)
+    l_pen = (penetration_loss(J_pred, J_gt, batch["occupancy"], keep, tcfg.pen_margin_cells, valid, centre)
              if tcfg.lambda_pen > 0 else J_pred.new_zeros(()))
     loss = (l_simple + tcfg.lambda_joints * l_joints + tcfg.lambda_vel * l_vel + tcfg.lambda_foot * l_foot
             + tcfg.lambda_acc * l_acc + tcfg.lambda_pen * l_pen)
@@ -447,12 +460,14 @@ def body_points(J: torch.Tensor) -> torch.Tensor:
 
 
 def penetration_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, occupancy: torch.Tensor, keep: torch.Tensor,
-                     margin_cells: int = 1, valid: torch.Tensor | None = None) -> torch.Tensor:
+                     margin_cells: int = 1, valid: torch.Tensor | None = None,
+                     grid_centre: torch.Tensor | None = None) -> torch.Tensor:
     """L_pen on (B, N, 22, 3) canonical joints: the squared excess of the predicted body points'
     penalty (:func:`scenemi.model.scene_features.penetration_field`, metres into or near the
     occupied cells) over the true body's at the same point, mean over the windows whose global
     scene the network saw (``keep``), frames and points. Relative to the truth, so that a body
-    that sits or leans on furniture as the truth does pays nothing."""
+    that sits or leans on furniture as the truth does pays nothing. ``grid_centre`` (B, 2): the
+    grids' centres (default the origin)."""
     sel = torch.as_tensor(keep, dtype=torch.bool, device=J_pred.device)
     if not bool(sel.any()):
         return J_pred.new_zeros(())
@@ -461,7 +476,8 @@ def penetration_loss(J_pred: torch.Tensor, J_gt: torch.Tensor, occupancy: torch.
     N = J_pred.shape[1]
     p_pred = body_points(J_pred[sel]).reshape(B, -1, 3)
     p_gt = body_points(J_gt[sel]).reshape(B, -1, 3)
-    excess = torch.relu(sample_field(field, p_pred) - sample_field(field, p_gt).detach())
+    c = None if grid_centre is None else grid_centre[sel.to(grid_centre.device)].to(J_pred.device)
+    excess = torch.relu(sample_field(field, p_pred, c) - sample_field(field, p_gt, c).detach())
     return _frame_mean((excess ** 2).reshape(B, N, -1), None if valid is None else valid[sel])
 
 
@@ -653,9 +669,11 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     if init is not None:
         init_ck = load_checkpoint(init)
         history = training_history(init_ck)
-        if model_config is not None:
-            compare_configs(init, init_ck["model_config_obj"], get_config(model_config))
-        model_config, stats = init_ck["model_config_obj"], init_ck["stats_obj"]
+        new_params: tuple[str, ...] = ()
+        model_config = init_ck["model_config_obj"] if model_config is None else model_config
+        # a fine-tune may move the grid (UPGRADABLE): the new layer starts at zero
+        model_config, new_params = upgrade_config(init, init_ck["model_config_obj"], get_config(model_config))
+        stats = init_ck["stats_obj"]
     if resume is not None:
         ck = load_checkpoint(resume)
         cfg = ck["model_config_obj"]
@@ -677,14 +695,17 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
         stats = stats or compute_stats(dataset)
     if getattr(dataset, "window", cfg.window) != cfg.window:
         raise InputError(None, f"dataset windows have {dataset.window} frames, the model {cfg.window}")
+    if getattr(dataset, "grid_centre", "first") != cfg.grid_centre:
+        raise InputError(None, f"the dataset centres its occupancy grids on {dataset.grid_centre!r}, the network "
+                               f"on {cfg.grid_centre!r}: build the dataset with grid_centre={cfg.grid_centre!r}")
 
     torch.manual_seed(tcfg.seed)
     net = SceneMIDenoiser(cfg).to(dev)
     opt = torch.optim.AdamW(net.parameters(), lr=tcfg.lr, betas=tcfg.betas, weight_decay=tcfg.weight_decay)
     ema = EMA(net, tcfg.ema_decay)
     if init_ck is not None:
-        load_state(init, net, init_ck["model"])
-        load_state(init, ema.net, init_ck["ema"] or init_ck["model"])
+        load_state(init, net, init_ck["model"], new_params)
+        load_state(init, ema.net, init_ck["ema"] or init_ck["model"], new_params)
     if ck is not None:
         load_state(resume, net, ck["model"])
         load_state(resume, ema.net, ck["ema"] or ck["model"])
