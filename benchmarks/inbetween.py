@@ -338,7 +338,7 @@ def main() -> None:
     body = BodyModel.load()
     clips = load_eval_set(args.corpus, args.eval_set) if args.eval_set else load_corpus(args.corpus, args.split)
     windows = cut_windows(clips, args.windows)
-    rooms = None
+    rooms, coverage = None, None
     if args.furniture:
         from scenemi.data.rooms import FurnitureLibrary, synthesize_room
 
@@ -356,6 +356,9 @@ def main() -> None:
                     pass
             print(f"shortcut rooms: {len(kept)} of {len(windows)} windows", flush=True)
             windows = kept
+            coverage = shortcut_grid_coverage(specs, [w for _, w in windows], lib, body)
+            print("shortcut object inside the network's grid (keys every 60): "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in coverage.items()), flush=True)
             if not windows:
                 raise SystemExit("inbetween.py: no window of the set has a shortcut (straight or still motion)")
         else:
@@ -440,7 +443,7 @@ def main() -> None:
               "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "set": args.eval_set, "windows": len(windows),
               "steps": args.steps, "full_eta": args.full_eta,
               "t_star": default_t_star(bundle.config) if args.t_star is None else args.t_star,
-              "rooms": bool(rooms) and args.room_kind, "constants": M.CONSTANTS,
+              "rooms": bool(rooms) and args.room_kind, "shortcut_grid_coverage": coverage, "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
               "label": args.label, "summary": summary, "checks": verdicts, "held_out_checks": verdicts_held_out, "jerk_by_key_distance": jerk_near_keys,
               "per_window": results}
@@ -460,6 +463,28 @@ def main() -> None:
     print("\nheld-out targets (default output):")
     for c in verdicts_held_out:
         print(f"- [{'x' if c['pass'] else ' '}] {c['check']}: {c['detail']}")
+
+
+def shortcut_grid_coverage(specs, gts, lib, body) -> dict[str, float]:
+    """Mean fraction of each shortcut object's vertices inside the network's occupancy grid, for
+    the paper's grid (on the first pelvis) and one centred on the keys (every 60 frames and the
+    last, as the shortcut rooms are built): what the scene branch can see of what it must avoid."""
+    from scenemi.core.features import canonical_transform
+    from scenemi.model.scene_features import GRID_HALF_EXTENT, GRID_HEIGHT, grid_centre_xy
+
+    out = {"first": [], "keys": []}
+    for sp, gt in zip(specs, gts):
+        R, t = canonical_transform(gt.local_rotmats, gt.transl, frame=0)
+        pelvis = gt.joints[key_frames(60, len(gt)), 0] @ R.T + t
+        parts = sp.parts(lib, floor=False, walls=False)
+        shortcut = [v for (name, kind, v, f), o in zip(parts, sp.objects) if o.get("role") == "shortcut"]
+        if not shortcut:
+            continue
+        v = np.concatenate(shortcut) @ R.T + t
+        for name, c in (("first", np.zeros(2)), ("keys", grid_centre_xy(pelvis))):
+            inside = ((np.abs(v[:, :2] - c) <= GRID_HALF_EXTENT).all(1) & (v[:, 2] >= 0) & (v[:, 2] <= GRID_HEIGHT))
+            out[name].append(float(inside.mean()))
+    return {k: float(np.mean(v)) if v else float("nan") for k, v in out.items()}
 
 
 if __name__ == "__main__":
