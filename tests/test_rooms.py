@@ -241,6 +241,11 @@ def test_shortcut_room(library, body, turn, tmp_path):
     assert abs(v[:, 2].min() - 0.001) < 1e-5                 # on the floor
     np.testing.assert_allclose(np.ptp(v, 0)[2], library[spec.objects[short[0]]["id"]].size[2]
                                * spec.objects[short[0]]["scale"], atol=1e-6)  # upright: its height is the item's
+    # a grid centred on the keys holds the whole shortcut object (benchmarks/inbetween.py's measure)
+    from helpers import load_script
+
+    cov = load_script("benchmarks/inbetween.py", "bench_inbetween").shortcut_grid_coverage([spec], [turn], library, body)
+    assert cov["keys"] == 1.0 and 0.0 <= cov["first"] <= 1.0
     # the stored form
     back = RoomSpec.from_json(spec.to_json())
     assert back == spec and back.kind == "shortcut" and back.key_every == 60
