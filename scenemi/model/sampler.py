@@ -10,7 +10,9 @@ windows, for each time step t of the (respaced) schedule, descending:
 2. Classifier-free guidance on the global scene only:
    x0_hat = w D(x_t', t, m, c_l', b, c_g) + (1 - w) D(x_t', t, m, c_l', b, {}); both passes see
    the keys and the BPS; they run as one batch; the ViT embedding of c_g is computed once per
-   window, before the loop. Windows without scene geometry run the unconditional pass only.
+   window, before the loop (its grid centred where the network expects it,
+   ``ModelConfig.grid_centre``: on the reference pelvis, or on the box of the window's keys). Windows
+   without scene geometry run the unconditional pass only.
    2b. Collision guidance (``collision_guidance`` eta_c > 0; not in the paper, off by default): one
    gradient step on x0_hat's rotations and root path against the body's reach into the scene,
    x0_hat -= eta_c (1 - m) G_sigma * grad_x E, with E = sum over frames of the mean, over those of
