@@ -62,6 +62,9 @@ def main() -> None:
                          "furniture beyond the truth's; 0: off, as in the presets)")
     ap.add_argument("--shortcut-boost", type=float,
                     help="with --rooms: draw the windows whose room is a shortcut room this many times as often")
+    ap.add_argument("--sparse-keys-in-rooms", type=float, metavar="P",
+                    help="with this probability a window with a room gets keys every 60 frames (the setting in "
+                         "which the straight in-between crosses the furniture) instead of the usual mask")
     ap.add_argument("--short-clips", type=int, metavar="MIN_FRAMES",
                     help="train on clips shorter than a window too, from this many frames: one window each, "
                          "held at its last pose, the losses on its real frames only (HDM05's takes are mostly 1-4 s)")
@@ -111,7 +114,8 @@ def main() -> None:
                                               save_every=args.save_every, lambda_foot=args.lambda_foot,
                                               lambda_acc=args.lambda_acc, warmup_steps=args.warmup_steps,
                                               balance_sources=args.balance_sources, lambda_pen=args.lambda_pen,
-                                              shortcut_boost=args.shortcut_boost)
+                                              shortcut_boost=args.shortcut_boost,
+                                              p_sparse_scene=args.sparse_keys_in_rooms)
     if args.aug_bones:
         tcfg = tcfg.replace(aug_bone_global=args.aug_bones[0], aug_bone_part=args.aug_bones[1])
     if args.aug_speed:

@@ -129,3 +129,16 @@ def test_sampling_puts_the_grid_on_the_keys():
     Lc, trc = apply_transform(w["R"], w["t"], m.local_rotmats[mask], m.transl[mask])
     np.testing.assert_allclose(w["grid_centre"].numpy(), grid_centre_xy(fk_numpy(Lc, trc, m.skeleton)[:, 0]))
     assert w["occ"].sum() > 0
+
+
+def test_sparse_keys_in_rooms():
+    from scenemi.model.train import sparse_scene_masks
+
+    cfg = TRAIN_PRESETS["tiny"].replace(p_sparse_scene=1.0)
+    mask = torch.ones(3, 121, dtype=torch.bool)
+    out = sparse_scene_masks(mask, torch.tensor([True, False, True]), torch.Generator().manual_seed(0), cfg)
+    assert torch.nonzero(out[0]).flatten().tolist() == [0, 60, 120] and out[1].all()
+    assert torch.equal(out[0], out[2]) and mask.all()                      # the input is left alone
+    half = sparse_scene_masks(torch.ones(400, 121, dtype=torch.bool), torch.ones(400, dtype=torch.bool),
+                              torch.Generator().manual_seed(0), cfg.replace(p_sparse_scene=0.5))
+    assert 150 < int((half.sum(1) == 3).sum()) < 250

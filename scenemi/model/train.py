@@ -33,7 +33,8 @@ features once (cached in memory by default).
 1. x0 = (x - mean) / std; t ~ U{0..T-1}; x_t = q_sample(x0, t, eps).
 2. Key mask m: with probability ``p_prefix`` the first 60 frames plus keys every r frames (the
    autoregressive case, last frame free), with ``p_interval`` keys every r frames plus the last
-   (r from ``intervals``), otherwise k ~ U{2..N} keys including the first and the last.
+   (r from ``intervals``), otherwise k ~ U{2..N} keys including the first and the last; with
+   ``p_sparse_scene``, a window with a scene instead gets keys every ``sparse_every`` frames.
 3. Noise-aware keys: level l ~ U(0, noise_max); l degrees of Gaussian noise on every joint
    rotation (right-multiplied axis-angle), l cm on the root translation, joints recomputed by FK;
    the first and last frame stay clean.
@@ -277,6 +278,11 @@ class TrainConfig:
     lambda_pen: float = 0.0
     pen_margin_cells: int = 1           # the penalty starts this many 0.1 m cells outside geometry
     shortcut_boost: float = 1.0         # draw weight of a window whose room is a shortcut room
+    # with this probability a window with a scene gets keys every ``sparse_every`` frames and the
+    # last instead of the mask of step 2: the setting in which the straight in-between crosses the
+    # furniture, which the other masks (about 5% of them that sparse) seldom leave room for
+    p_sparse_scene: float = 0.0
+    sparse_every: int = 60
     p_drop_scene: float = 0.1
     p_interval: float = 0.3
     intervals: tuple = (3, 5, 10, 15, 20, 30, 60)
@@ -371,6 +377,22 @@ def sample_key_masks(B: int, N: int, g: torch.Generator, cfg: TrainConfig) -> to
     return masks
 
 
+def sparse_scene_masks(mask: torch.Tensor, has_scene: torch.Tensor, g: torch.Generator,
+                       cfg: TrainConfig) -> torch.Tensor:
+    """``mask`` (B, N) with, for each window with a scene drawn with probability
+    ``cfg.p_sparse_scene``, keys every ``cfg.sparse_every`` frames and the last instead."""
+    B, N = mask.shape
+    sparse = (torch.rand(B, generator=g) < cfg.p_sparse_scene).to(mask.device) & has_scene.to(mask.device).bool()
+    if not bool(sparse.any()):
+        return mask
+    m = torch.zeros(N, dtype=torch.bool, device=mask.device)
+    m[::cfg.sparse_every] = True
+    m[N - 1] = True
+    out = mask.clone()
+    out[sparse] = m
+    return out
+
+
 def perturb_keys(x_raw: torch.Tensor, offsets: torch.Tensor, level: torch.Tensor, g: torch.Generator) -> torch.Tensor:
     """Noisy copies of raw (B, N, 201) features: ``level`` (B,) degrees on every joint rotation and
     ``level`` cm on the root translation, joints by FK; frames 0 and N-1 unchanged."""
@@ -415,6 +437,8 @@ def training_losses(net: SceneMIDenoiser, schedule: CosineSchedule, batch: dict,
     eps = torch.randn(B, N, FEATURE_DIM, generator=g).to(dev)
     x_t = schedule.q_sample(x0, t, eps)                                                    # 1.
     mask = sample_key_masks(B, N, g, tcfg).to(dev)                                         # 2.
+    if tcfg.p_sparse_scene > 0:      # (drawn only when asked: other runs keep their random streams)
+        mask = sparse_scene_masks(mask, batch["has_scene"].to(dev), g, tcfg)
     valid = None
     if "n_valid" in batch and bool((batch["n_valid"] < N).any()):
         # a held short clip: its last real frame and the hold after it are keys, as they are the truth
