@@ -111,7 +111,8 @@ def main() -> None:
     mask[0, -1] = True
     wb = WindowBatch(stats.normalise(torch.from_numpy(it["x"]))[None] * mask[..., None], mask,
                      torch.from_numpy(it["bps"])[None] * mask[..., None, None], torch.from_numpy(it["shape"])[None],
-                     torch.from_numpy(it["occupancy"])[None], torch.tensor([True]))
+                     torch.from_numpy(it["occupancy"])[None], torch.tensor([True]),
+                     grid_centre=torch.from_numpy(it["grid_centre"])[None])
     sample_windows(bundle, wb, steps=5)                                  # warm-up
     for steps in (50, 100) + (() if args.skip_1000 else (1000,)):
         _sync(dev)

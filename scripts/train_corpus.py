@@ -103,8 +103,9 @@ def main() -> None:
     from scenemi.model.nn import get_config
 
     model_config = get_config(args.config)
-    if args.resume or args.init:
-        model_config = load_checkpoint(args.resume or args.init)["model_config_obj"]
+    start = load_checkpoint(args.resume or args.init) if (args.resume or args.init) else None
+    if start is not None:
+        model_config = start["model_config_obj"]
     if args.grid_centre:
         model_config = model_config.replace(grid_centre=args.grid_centre)
     ds = CorpusWindows(args.corpus, "train", scene_fn=scene_fn, cache=True, scene_cache=64,
@@ -121,7 +122,7 @@ def main() -> None:
     if args.aug_speed:
         tcfg = tcfg.replace(aug_speed_min=args.aug_speed[0], aug_speed_max=args.aug_speed[1])
     if args.resume:   # a chunk continues with the run's own settings
-        tcfg = TrainConfig.of_checkpoint(load_checkpoint(args.resume), args.resume) or tcfg
+        tcfg = TrainConfig.of_checkpoint(start, args.resume) or tcfg
         if args.steps:
             tcfg = tcfg.replace(steps=args.steps)
     summary = train(ds, None if args.resume else model_config, tcfg, args.out, resume=args.resume, init=args.init,

@@ -38,11 +38,10 @@ import torch.nn.functional as F
 
 from scenemi.core.body import NUM_ANCHORS
 from scenemi.core.features import FEATURE_DIM, SHAPE_DIM
-from scenemi.model.scene_features import GRID_HALF_EXTENT, GRID_SHAPE
+from scenemi.model.scene_features import GRID_CENTRES, GRID_HALF_EXTENT, GRID_SHAPE
 
 
 KEY_PRIORS = ("none", "lerp")
-GRID_CENTRES = ("first", "keys")
 
 
 @dataclass(frozen=True)

@@ -71,8 +71,8 @@ from scenemi.core.motion import Motion
 from scenemi.core.scene import Scene, load_scene
 from scenemi.model.seams import DEFAULT as SEAM_DEFAULT
 from scenemi.model.seams import SeamConfig, smooth_seams_motion
-from scenemi.model.scene_features import (NO_SCENE_MESSAGE, bps_features, grid_centre_xy, occupancy_grid,
-                                          scene_has_geometry)
+from scenemi.model.scene_features import (NO_SCENE_MESSAGE, bps_features, occupancy_grid, scene_has_geometry,
+                                          window_grid_centre)
 from scenemi.core.skeleton import NUM_JOINTS, Skeleton, fk_numpy
 from scenemi.model.train import decode_batched, imputation_mask
 
@@ -108,12 +108,6 @@ class WindowBatch:
         return WindowBatch(*(getattr(self, f).to(device) for f in
                              ("keys", "mask", "bps", "shape", "occupancy", "has_scene")),
                            opt(self.offsets), opt(self.clearance), opt(self.clearance_lo), opt(self.grid_centre))
-
-    def centres(self) -> torch.Tensor:
-        """(B, 2) the grids' centres (zeros when not given)."""
-        if self.grid_centre is not None:
-            return self.grid_centre
-        return self.keys.new_zeros(self.keys.shape[0], 2)
 
 
 def guided_x0(net, x_in, t, wb: WindowBatch, scene_emb, guidance: float) -> torch.Tensor:
@@ -198,7 +192,7 @@ def sample_windows(bundle: ModelBundle, wb: WindowBatch, *, steps: int = 100, gu
         generators = [torch.Generator().manual_seed(seed + b) for b in range(B)]
     net.eval()
     x = _randn(generators, (N, FEATURE_DIM), dev)                                 # x_T ~ N(0, I)
-    scene_emb = net.encode_scene(wb.occupancy.float(), wb.centres().float())     # once per window
+    scene_emb = net.encode_scene(wb.occupancy.float(), wb.grid_centre)            # once per window
     push = None
     if collision_guidance > 0 and bool(wb.has_scene.any()):
         if wb.offsets is None or wb.clearance is None or wb.clearance_lo is None:
@@ -401,7 +395,7 @@ class _State:
         keys_n = stats.normalise(torch.from_numpy(keys)) * torch.from_numpy(mask[:, None].astype(np.float32))
         # the grid where the network was trained to expect it: on the reference pelvis, or on the
         # box of the keys' pelvis (J[:, 0], canonical)
-        centre = (grid_centre_xy(J[:, 0]) if self.grid_centre == "keys" else np.zeros(2, np.float32))
+        centre = window_grid_centre(self.grid_centre, J[:, 0])
         occ = occupancy_grid(seq.scene, R, t, centre_xy=centre)
         bps = bps_features(L, tr, seq.skeleton, mask, seq.scene, R, self.body if self.has_scene else None)
         return dict(keys=keys_n, mask=torch.from_numpy(mask), bps=torch.from_numpy(bps),

@@ -52,6 +52,7 @@ from scenemi.core.skeleton import Skeleton
 log = logging.getLogger("scenemi")
 
 GRID_SHAPE = (24, 48, 48)       # (height z, forward y, lateral x)
+GRID_CENTRES = ("first", "keys")  # where a window's grid is centred (ModelConfig.grid_centre)
 VOXEL = 0.1                     # metres per cell
 GRID_HALF_EXTENT = 2.4          # horizontal axes over [-2.4, 2.4] m
 GRID_HEIGHT = 2.4               # z over [0, 2.4] m
@@ -91,6 +92,15 @@ def grid_centre_xy(pelvis_xy) -> np.ndarray:
     p = np.asarray(pelvis_xy, np.float64).reshape(-1, np.shape(pelvis_xy)[-1])[:, :2]
     c = 0.5 * (p.min(0) + p.max(0))
     return (np.round(c / VOXEL) * VOXEL).astype(np.float32)
+
+
+def window_grid_centre(mode: str, pelvis_xy) -> np.ndarray:
+    """(2,) float32: the grid centre of a window for a network whose ``grid_centre`` is ``mode``
+    (one of :data:`GRID_CENTRES`): the origin for ``"first"``, :func:`grid_centre_xy` of
+    ``pelvis_xy`` for ``"keys"``."""
+    if mode not in GRID_CENTRES:
+        raise ValueError(f"grid_centre must be one of {GRID_CENTRES}, got {mode!r}")
+    return grid_centre_xy(pelvis_xy) if mode == "keys" else np.zeros(2, np.float32)
 
 
 def _distance(scene: Scene, points: np.ndarray, signed: bool | None) -> np.ndarray:

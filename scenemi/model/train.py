@@ -89,8 +89,8 @@ from scenemi.core.io.atomic import write_json
 from scenemi.core.motion import Motion
 from scenemi.model.nn import ModelConfig, SceneMIDenoiser, get_config
 from scenemi.core.scene import Scene
-from scenemi.model.scene_features import (bps_features, grid_centre_xy, occupancy_grid, penetration_field, sample_field,
-                                          scene_has_geometry)
+from scenemi.model.scene_features import (GRID_CENTRES, bps_features, occupancy_grid, penetration_field, sample_field,
+                                          scene_has_geometry, window_grid_centre)
 from scenemi.core.metrics import FOOT_HEIGHT_THRESH, FOOT_SPEED_THRESH
 from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, NUM_JOINTS, PARENTS, forward_kinematics
 
@@ -150,7 +150,6 @@ class MotionWindowDataset(WindowDataset):
             raise ValueError(f"min_frames must be within [2, window = {self.window}], got {min_frames}")
         self.min_frames = None if min_frames is None else int(min_frames)
         self.signed, self._body, self.cache = signed, body, cache
-        from scenemi.model.nn import GRID_CENTRES
         if grid_centre not in GRID_CENTRES:
             raise ValueError(f"grid_centre must be one of {GRID_CENTRES}, got {grid_centre!r}")
         self.grid_centre = grid_centre
@@ -218,7 +217,7 @@ class MotionWindowDataset(WindowDataset):
         ext = encode(*apply_transform(R, t, m.local_rotmats[e:e + n_more], m.transl[e:e + n_more],
                                       m.joints[e:e + n_more])).astype(np.float32)
         x_ext = np.concatenate([x, ext] + [(ext if n_more else x)[-1:]] * (EXTRA_FRAMES - n_more))
-        centre = (grid_centre_xy(Jc[:nv, 0]) if self.grid_centre == "keys" else np.zeros(2, np.float32))
+        centre = window_grid_centre(self.grid_centre, Jc[:nv, 0])
         item = {
             "x": x_ext[:self.window],          # a view: the cache holds the window's frames once
             "x_ext": x_ext,
@@ -693,7 +692,6 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     if init is not None:
         init_ck = load_checkpoint(init)
         history = training_history(init_ck)
-        new_params: tuple[str, ...] = ()
         model_config = init_ck["model_config_obj"] if model_config is None else model_config
         # a fine-tune may move the grid (UPGRADABLE): the new layer starts at zero
         model_config, new_params = upgrade_config(init, init_ck["model_config_obj"], get_config(model_config))
