@@ -15,6 +15,9 @@ each clip with the truth on the refined motion's frames:
   segments, similarity-aligned; :func:`scenemi.core.metrics.compute_world_metrics`), ``jerk``
   (m/s^3) and ``foot_skating``; the truth's jerk and skating beside them, and
   ``jerk_vs_truth`` = jerk / the truth's.
+* ``floor_contact``: :func:`scenemi.core.metrics.floor_contact_ratio` of each motion's body surface
+  and of the truth's (a floating body does not touch the floor, and its feet hide their
+  sliding from the foot-skating metric, whose contact is a toe under 5 cm).
 * ``collision_frame_ratio`` of raw and refined against the reconstructed scene (eval/metrics.json).
 * ``keys``: W-MPJPE100 on the key frames alone of the raw poses there and of the pre-filtered key
   poses SceneMI got (``keyframes/keyframes.npz``): what the keyframes stage's pre-filter buys.
@@ -40,6 +43,7 @@ import world  # noqa: E402  (run_workflow, grid_source_indices: one copy of each
 from pipeline.formats import read_video_json  # noqa: E402
 from pipeline.paths import Layout  # noqa: E402
 from scenemi.core import metrics as M  # noqa: E402
+from scenemi.core.body import BodyModel  # noqa: E402
 from scenemi.core.baselines import smooth  # noqa: E402
 from scenemi.core.motion import load_motion  # noqa: E402
 from scenemi.errors import InputError  # noqa: E402
@@ -89,12 +93,21 @@ def evaluate_clip(clip: str, results: Path, truth: Path) -> dict:
     if v.sum() < 4:
         row.update(status="failed", error=f"{int(v.sum())} comparable frames")
         return row
-    row["truth"] = {"jerk": M.jerk(G, raw.fps, valid=v), "foot_skating": M.foot_skating(G, raw.fps, valid=v)}
+    body = BodyModel.load()
+
+    def surface(m):
+        return np.asarray(body.pose(m.local_rotmats.astype(np.float32), m.transl.astype(np.float32), m.skeleton))
+    tv = surface(true)
+    true_surface = np.zeros((len(raw),) + tv.shape[1:], tv.dtype)
+    true_surface[inside] = tv[idx[inside]]
+    row["truth"] = {"jerk": M.jerk(G, raw.fps, valid=v), "foot_skating": M.foot_skating(G, raw.fps, valid=v),
+                    "floor_contact": M.floor_contact_ratio(true_surface, valid=v)}
     for name, m in motions.items():
         w = M.compute_world_metrics(m.joints, G, raw.fps, valid=v)
         jk = M.jerk(m.joints, raw.fps, valid=v)
         row[name] = {"w_mpjpe100_m": w["w_mpjpe100"], "wa_mpjpe100_m": w["wa_mpjpe100"], "jerk": jk,
-                     "jerk_vs_truth": jk / row["truth"]["jerk"], "foot_skating": M.foot_skating(m.joints, raw.fps, valid=v)}
+                     "jerk_vs_truth": jk / row["truth"]["jerk"], "foot_skating": M.foot_skating(m.joints, raw.fps, valid=v),
+                     "floor_contact": M.floor_contact_ratio(surface(m), valid=v)}
     # the key poses SceneMI got: the raw frames at the keys against their pre-filtered version
     if lay.keyframes(clip).is_file():
         keys = load_motion(lay.keyframes(clip))
@@ -118,11 +131,12 @@ def _f(x, fmt="{:.3f}"):
 def markdown(rows: list[dict]) -> str:
     head = ("| clip | camera | W-MPJPE100 raw / smoothed / refined (m) | WA-MPJPE100 raw / smoothed / refined (m) "
             "| jerk raw / smoothed / refined (truth) | foot skating raw / smoothed / refined (truth) "
+            "| floor contact raw / smoothed / refined (truth) "
             "| collision raw / refined | key poses raw / pre-filtered (W-MPJPE100, m) |")
-    lines = [head, "|" + "---|" * 8]
+    lines = [head, "|" + "---|" * 9]
     for r in rows:
         if r["status"] != "ok":
-            lines.append(f"| {r['clip']} | {r['camera']} | failed: {r.get('error')} | | | | |")
+            lines.append(f"| {r['clip']} | {r['camera']} | failed: {r.get('error')} | | | | | | |")
             continue
         c = [r[m] for m in METHODS]
         lines.append(
@@ -130,6 +144,8 @@ def markdown(rows: list[dict]) -> str:
             + " | " + " / ".join(_f(x["wa_mpjpe100_m"]) for x in c)
             + " | " + " / ".join(_f(x["jerk"], "{:.0f}") for x in c) + f" ({r['truth']['jerk']:.0f})"
             + " | " + " / ".join(_f(x["foot_skating"], "{:.2f}") for x in c) + f" ({r['truth']['foot_skating']:.2f})"
+            + " | " + " / ".join(_f(x.get("floor_contact"), "{:.2f}") for x in c)
+            + f" ({_f(r['truth'].get('floor_contact'), '{:.2f}')})"
             + " | " + " / ".join(_f(r[m].get("collision_frame_ratio"), "{:.2f}") for m in ("raw", "refined"))
             + " | " + " / ".join(_f((r.get("keys") or {}).get(k)) for k in ("raw", "prefiltered")) + " |")
     return "\n".join(lines)
@@ -163,14 +179,16 @@ def main(argv=None) -> int:
     if ok:
         for m in METHODS:
             summary[m] = {k: float(np.mean([r[m][k] for r in ok])) for k in ("w_mpjpe100_m", "wa_mpjpe100_m",
-                                                                             "jerk_vs_truth", "foot_skating")}
+                                                                             "jerk_vs_truth", "foot_skating",
+                                                                             "floor_contact")}
         summary["refined_not_worse_w_mpjpe"] = sum(r["refined"]["w_mpjpe100_m"] <= r["raw"]["w_mpjpe100_m"] + 1e-9
                                                    for r in ok)
         summary["refined_jerk_within_50pct"] = sum(abs(r["refined"]["jerk_vs_truth"] - 1) <= 0.5 for r in ok)
         summary["clips"] = len(ok)
         print(f"\nmean over {len(ok)} clips: " + "; ".join(
             f"{m}: W-MPJPE100 {summary[m]['w_mpjpe100_m']:.3f} m, jerk x{summary[m]['jerk_vs_truth']:.2f} of the "
-            f"truth's, skating {summary[m]['foot_skating']:.3f}" for m in METHODS))
+            f"truth's, skating {summary[m]['foot_skating']:.3f}, floor contact {summary[m]['floor_contact']:.2f}"
+            for m in METHODS))
         print(f"refined W-MPJPE100 no worse than raw on {summary['refined_not_worse_w_mpjpe']} of {len(ok)} clips; "
               f"refined jerk within 50% of the truth's on {summary['refined_jerk_within_50pct']} of {len(ok)}")
     if args.json:

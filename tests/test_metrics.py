@@ -177,6 +177,19 @@ def test_collision_points_and_empty_scene():
         assert r["collision_frame_ratio"] == 0.0 and r["penetration_max"] == 0.0
 
 
+def test_floor_contact_ratio():
+    V = np.zeros((10, 4, 3))
+    V[:, :, 2] = np.linspace(0.3, 1.2, 4)                  # lowest point 30 cm up: floating
+    V[:4, 0, 2] = [0.0, 0.015, -0.01, 0.05]                # frames 0-2 touch (either side), frame 3 does not
+    assert M.floor_contact_ratio(V) == pytest.approx(0.3)
+    assert M.floor_contact_ratio(V, floor_z=0.3) == pytest.approx(0.6)   # the floor where the others stand
+    valid = np.zeros(10, bool)
+    valid[:3] = True
+    assert M.floor_contact_ratio(V, valid=valid) == 1.0
+    with pytest.raises(InputError):
+        M.floor_contact_ratio(np.zeros((5, 3)))
+
+
 def test_aggregate():
     a = {"accel": 1.0, "penetration_max": 0.2}
     b = {"accel": 3.0, "penetration_max": 0.4, "mpje_all": 0.1}

@@ -318,6 +318,21 @@ def collision(vertices, scene, tol: float = COLLISION_TOL, contact_dist: float =
     }
 
 
+def floor_contact_ratio(vertices, floor_z: float = 0.0, contact_dist: float = CONTACT_DIST, valid=None) -> float:
+    """``contact_ratio`` against the floor plane alone: fraction of (valid) frames with some body
+    surface point (``vertices`` (T, V, 3), z up) within ``contact_dist`` of z = ``floor_z``. A
+    walking or standing person touches the floor in every frame (the rendered clips' truth: 1.0);
+    a body that floats above it does not, and its feet, above the foot-skating contact height,
+    hide their sliding from that metric."""
+    x = np.asarray(vertices, dtype=np.float64)
+    if x.ndim != 3 or x.shape[2] != 3 or x.shape[1] == 0:
+        raise InputError(None, f"vertices must have shape (T, V, 3) with V > 0, got {x.shape}")
+    v = _check_valid(valid, len(x))
+    if not v.any():
+        raise InputError(None, "floor contact needs at least 1 valid frame, got 0")
+    return float((np.abs(x[v, :, 2] - floor_z) < contact_dist).any(axis=1).mean())
+
+
 def aggregate(metric_dicts) -> dict[str, float]:
     """Average each key over several sequences' metric dicts (a key missing from some dicts is
     averaged over the dicts that have it). Keys keep the order of first appearance."""

@@ -116,12 +116,12 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     """:func:`scenemi.inbetween` of noisy captured keys (``keys`` on the whole timeline, its poses at
     ``key_frames``), then the foot-contact clean-up with no frame held exact, its plants cut to the
     frames where ``evidence`` (the pre-filtered captured motion, default ``keys`` itself) has a low,
-    slow toe (see the module docstring), then, with ``floor_contact``, the lift out of the floor
-    (:mod:`scenemi.model.floor`). Frames outside the first and last key are not ``valid``.
+    slow toe (see the module docstring); with ``floor_contact``, the body is put on the floor
+    before that clean-up and lifted out of it after (:mod:`scenemi.model.floor`). Frames outside the first and last key are not ``valid``.
     ``kwargs`` go to :func:`scenemi.inbetween` (``foot_lock`` a config or False; ``floor_contact``
     True, a config, or False, the default)."""
     from scenemi.model.floor import DEFAULT as FLOOR_DEFAULT
-    from scenemi.model.floor import FloorContactConfig, floor_contact_motion
+    from scenemi.model.floor import FloorContactConfig, floor_contact_motion, ground_motion
     from scenemi.model.footlock import DEFAULT as LOCK_DEFAULT
     from scenemi.model.footlock import foot_lock_motion
     from scenemi.model.sampler import _config, inbetween
@@ -135,6 +135,8 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     # noisy keys are not the user's exact poses: no frame is held by the clean-ups
     exact = out.meta.get("exact_frames", [])
     res = Motion(out.local_rotmats, out.transl, out.skeleton, out.fps, out.valid, {**out.meta, "exact_frames": []})
+    if floor is not None and floor.ground:
+        res = ground_motion(res, floor)          # before the plants, so that they are at the floor's height
     if lock is not None:
         allowed = capture_plants(keys if evidence is None else evidence)
         res = foot_lock_motion(res, lock, allowed)

@@ -64,7 +64,7 @@ from scenemi.model.diffusion import DDIMSampler
 from scenemi.errors import InputError
 from scenemi.model.footlock import DEFAULT as FOOT_LOCK_DEFAULT
 from scenemi.model.floor import DEFAULT as FLOOR_DEFAULT
-from scenemi.model.floor import FloorContactConfig, floor_contact_motion
+from scenemi.model.floor import FloorContactConfig, floor_contact_motion, ground_motion
 from scenemi.model.footlock import FootLockConfig, foot_lock_motion
 from scenemi.core.features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
 from scenemi.core.motion import Motion
@@ -455,13 +455,16 @@ def post_process(motion: Motion, seam_smoothing: bool | SeamConfig = True,
                  body=None) -> Motion:
     """The post-processes of :func:`inbetween`, in their order, on a raw result (whose meta holds
     ``key_frames``, ``window_seams`` and ``exact_frames``): key-seam smoothing, the foot-contact
-    clean-up, then the floor-contact lift (:mod:`scenemi.model.floor`, off by default); each True
-    (its default config), False or None (off), or a config of its own."""
+    clean-up, then the floor-contact lift (:mod:`scenemi.model.floor`, off by default; with its
+    ``ground``, the body is first put on the floor before the clean-up, so that feet are planted at
+    the floor's height); each True (its default config), False or None (off), or a config of its own."""
     seams = _config(seam_smoothing, SeamConfig, SEAM_DEFAULT)
     lock = _config(foot_lock, FootLockConfig, FOOT_LOCK_DEFAULT)
     floor = _config(floor_contact, FloorContactConfig, FLOOR_DEFAULT)
     if seams is not None:
         motion = smooth_seams_motion(motion, seams)
+    if floor is not None and floor.ground:
+        motion = ground_motion(motion, floor, body)
     if lock is not None:
         motion = foot_lock_motion(motion, lock)
     return floor_contact_motion(motion, floor, body) if floor is not None else motion
@@ -602,7 +605,8 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
             True: its default width, a :class:`SeamConfig`, or False).
         foot_lock: then clean up foot sliding (:mod:`scenemi.model.footlock`; True: its
             default thresholds, a :class:`FootLockConfig`, or False for the raw samples).
-        floor_contact: then lift the body out of the floor z = 0 (:mod:`scenemi.model.floor`;
+        floor_contact: put the body on the floor z = 0 where a foot supports it (before the
+            foot clean-up), then lift it out of the floor (:mod:`scenemi.model.floor`;
             True, a :class:`FloorContactConfig`, or False: off, as the paper).
     Returns:
         a :class:`Motion` of ``length`` frames, world frame; joints are FK of its rotations.
