@@ -91,9 +91,14 @@ def _lowest_points(motion, body) -> np.ndarray:
     return V[..., 2].min(axis=1).astype(np.float64)
 
 
-def _ease_from_exact(offset: np.ndarray, exact, spread: int) -> np.ndarray:
+def _exact_frames(motion) -> np.ndarray:
+    """The frames the result meets exactly (``meta["exact_frames"]``, a list or an array), as ints."""
+    exact = motion.meta.get("exact_frames")
+    return np.asarray([] if exact is None else exact, int).reshape(-1)
+
+
+def _ease_from_exact(offset: np.ndarray, exact: np.ndarray, spread: int) -> np.ndarray:
     """The offset at 0 on frames held exact, eased back in over ``2 * spread`` frames (smoothstep)."""
-    exact = np.asarray([] if exact is None else exact, int).reshape(-1)
     if not len(exact) or not offset.any():
         return offset
     d = np.abs(np.arange(len(offset))[:, None] - exact[None, :]).min(axis=1) / max(1.0, 2.0 * spread)
@@ -105,11 +110,9 @@ def support_frames(toes: np.ndarray, lowest: np.ndarray, fps: float, cfg: FloorC
     """Step 2 of :func:`ground_motion`: (T,) bool, a toe (``toes`` (T, 2, 3)) slower than
     ``support_speed`` and the lowest point (m above the floor) under ``max_float``."""
     toes = np.asarray(toes, np.float64)
-    T = len(toes)
-    speed = np.zeros((T, toes.shape[1]))
-    if T >= 3:
-        speed[1:-1] = np.linalg.norm(toes[2:, :, :2] - toes[:-2, :, :2], axis=-1) * fps / 2.0
-        speed[0], speed[-1] = speed[1], speed[-2]
+    speed = np.zeros(toes.shape[:2])
+    if len(toes) >= 2:       # central differences, one-sided at the ends (as footlock.detect_plants)
+        speed = np.linalg.norm(np.gradient(toes[..., :2], axis=0), axis=-1) * fps
     return (speed.min(axis=1) < cfg.support_speed) & (np.asarray(lowest) < cfg.max_float)
 
 
@@ -141,7 +144,7 @@ def ground_motion(motion, cfg: FloorContactConfig = DEFAULT, body=None):
     body = body or BodyModel.load()
     lowest = _lowest_points(motion, body) - cfg.floor_z                          # 1.
     support = support_frames(motion.joints[:, list(FOOT_JOINTS)], lowest, motion.fps, cfg)   # 2.
-    offset = _ease_from_exact(ground_profile(lowest, support, cfg), motion.meta.get("exact_frames"),
+    offset = _ease_from_exact(ground_profile(lowest, support, cfg), _exact_frames(motion),
                               cfg.ground_spread)                                 # 3.
     tr = np.array(motion.transl, dtype=np.float64, copy=True)
     tr[:, 2] += offset                                                           # 4.
@@ -163,7 +166,7 @@ def floor_contact_motion(motion, cfg: FloorContactConfig = DEFAULT, body=None):
     body = body or BodyModel.load()
     pen = np.clip(cfg.floor_z - _lowest_points(motion, body), 0.0, None)        # 1.
     lift = lift_profile(pen, cfg)                                                # 2.
-    exact = np.asarray(motion.meta.get("exact_frames") or [], int)
+    exact = _exact_frames(motion)
     lift = _ease_from_exact(lift, exact, cfg.spread)                             # smoothstep from the key
     tr = np.array(motion.transl, dtype=np.float64, copy=True)
     tr[:, 2] += lift                                                             # 3.

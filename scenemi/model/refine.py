@@ -117,7 +117,8 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     ``key_frames``), then the foot-contact clean-up with no frame held exact, its plants cut to the
     frames where ``evidence`` (the pre-filtered captured motion, default ``keys`` itself) has a low,
     slow toe (see the module docstring); with ``floor_contact``, the body is put on the floor
-    before that clean-up and lifted out of it after (:mod:`scenemi.model.floor`). Frames outside the first and last key are not ``valid``.
+    before that clean-up and lifted out of it after (:mod:`scenemi.model.floor`). Frames outside
+    the first and last key are not ``valid``.
     ``kwargs`` go to :func:`scenemi.inbetween` (``foot_lock`` a config or False; ``floor_contact``
     True, a config, or False, the default)."""
     from scenemi.model.floor import DEFAULT as FLOOR_DEFAULT
@@ -135,8 +136,13 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     # noisy keys are not the user's exact poses: no frame is held by the clean-ups
     exact = out.meta.get("exact_frames", [])
     res = Motion(out.local_rotmats, out.transl, out.skeleton, out.fps, out.valid, {**out.meta, "exact_frames": []})
+    body = None
+    if floor is not None:
+        from scenemi.core.body import BodyModel
+
+        body = BodyModel.load()                  # one surface model for both floor passes
     if floor is not None and floor.ground:
-        res = ground_motion(res, floor)          # before the plants, so that they are at the floor's height
+        res = ground_motion(res, floor, body)    # before the plants, so that they are at the floor's height
     if lock is not None:
         allowed = capture_plants(keys if evidence is None else evidence)
         res = foot_lock_motion(res, lock, allowed)
@@ -144,7 +150,7 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
         res.meta["foot_lock"]["capture_plants"] = {**CAPTURE_PLANT.to_dict(),
                                                    "allowed_fraction": allowed.mean(axis=0).round(4).tolist()}
     if floor is not None:
-        res = floor_contact_motion(res, floor)
+        res = floor_contact_motion(res, floor, body)
     res.meta["exact_frames"] = exact
     return res
 
