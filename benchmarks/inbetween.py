@@ -43,9 +43,9 @@ from scenemi.core import metrics as M
 from scenemi.core.baselines import interpolate, noisy_keys
 from scenemi.core.body import BodyModel
 from scenemi.model.sampler import default_t_star, post_process
+from scenemi.model.select import WINDOW, cut_windows, key_frames
 from scenemi.core.motion import Motion
 
-WINDOW = 121
 SETTINGS = {  # name: (key interval, noise level)
     "clean_60": (60, 0.0),
     "clean_15": (15, 0.0),
@@ -54,21 +54,6 @@ SETTINGS = {  # name: (key interval, noise level)
 }
 HELD_OUT_SEED = 10_000_019  # rooms for evaluation: seeds training never draws
 KEYS_REPORTED = ("foot_skating", "accel", "jerk", "mpje_key", "mpje_all", "collision_frame_ratio", "penetration_max")
-
-
-def key_frames(interval: int, n: int = WINDOW) -> np.ndarray:
-    return np.unique(np.r_[np.arange(0, n, interval), n - 1])
-
-
-def cut_windows(motions: list[Motion], max_windows: int) -> list[tuple[str, Motion]]:
-    cands = []
-    for m in motions:
-        for s in range(0, len(m) - WINDOW + 1, WINDOW):
-            cands.append((f"{m.meta.get('clip_id', m.meta.get('source', '?'))}@{s}", m.slice(s, s + WINDOW)))
-    if len(cands) > max_windows:  # spread over the clips, deterministically
-        idx = np.linspace(0, len(cands) - 1, max_windows).astype(int)
-        cands = [cands[i] for i in idx]
-    return cands
 
 
 def evaluate(motion: Motion, gt: Motion, keys: np.ndarray, body: BodyModel, scene) -> dict:

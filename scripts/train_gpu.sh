@@ -14,7 +14,9 @@
 # SHORTCUT_BOOST times as often (default 5); LAMBDA_PEN sets the scene-penetration loss (default 0);
 # SHORT_CLIPS=30 trains on clips shorter than a window too (held at their last pose);
 # GRID_CENTRE=keys centres the network's occupancy grid on the window's keys (a fresh run; a resumed
-# one keeps its checkpoint's).
+# one keeps its checkpoint's). SELECT_ON=cmu keeps in OUT/best.safetensors the weights best on that
+# held-out evaluation set, scored every SELECT_EVERY steps (default 1000): longer training on one
+# studio costs the others, so ship best.safetensors after checking it on the sets not selected on.
 set -euo pipefail
 CORPUS=$1; FURNITURE=$2; OUT=$3; MINUTES=$4; CONFIG=${5:-cpu}; BATCH=${6:-128}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
@@ -38,5 +40,6 @@ else
 fi
 # the dataset's own options, on a fresh run and a resumed one alike (a resumed run must see the same windows)
 if [ -n "${SHORT_CLIPS:-}" ]; then ARGS+=(--short-clips "$SHORT_CLIPS"); fi
+if [ -n "${SELECT_ON:-}" ]; then ARGS+=(--select-on "$SELECT_ON" --select-every "${SELECT_EVERY:-1000}"); fi
 "$PY" "$HERE/scripts/train_corpus.py" "$CORPUS" "${ARGS[@]}" > "$OUT/train.log" 2>&1
 ls -la "$OUT"

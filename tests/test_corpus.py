@@ -292,3 +292,7 @@ def test_eval_sets_of_a_built_corpus(built):
         assert not set(C.eval_set_ids(out, name)) & train
     with pytest.raises(InputError, match="unknown evaluation set 'cmu_all'"):
         C.eval_set_ids(out, "cmu_all")
+    from scenemi.model.select import HeldOutScore     # checkpoint selection needs whole windows
+
+    with pytest.raises(InputError, match="no window of at least 121 frames in 'cmu'"):
+        HeldOutScore.from_corpus(out, "cmu")

@@ -665,7 +665,7 @@ def _lr_at(step: int, tcfg: TrainConfig) -> float:
 
 def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_config: TrainConfig, out_dir,
           *, resume=None, init=None, device=None, progress: bool = True, stats: Stats | None = None,
-          max_seconds: float | None = None) -> dict:
+          max_seconds: float | None = None, select=None, select_every: int = 0) -> dict:
     """Train (or resume) and write ``out_dir/{checkpoint.pt, model.safetensors, log.jsonl, config.json,
     stats.json}``. Returns a summary with the logged records. ``model_config=None`` with ``resume``
     takes the checkpoint's configuration; a differing one raises InputError naming the keys.
@@ -676,6 +676,13 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     ``max_seconds``: a chunk. The run stops after the first step that ends past this wall time,
     saves ``checkpoint.pt`` there and exports the EMA weights, as at the end; ``resume`` then
     continues it exactly (same schedule, batches and noise as an uninterrupted run).
+
+    ``select``: a callable scoring the EMA weights (a :class:`ModelBundle`) and returning a dict
+    with ``"score"`` (lower is better), e.g. :class:`scenemi.model.select.HeldOutScore` on a
+    held-out source. It runs every ``select_every`` steps and at the end; each score goes to the
+    log, and the best weights so far to ``best.safetensors``. The best score and its step are kept
+    in ``checkpoint.pt``, so a resumed run goes on comparing against them. Scoring draws from its
+    own generators, so it leaves the training's batches and noise as they were.
     """
     from tqdm.auto import tqdm
 
@@ -689,6 +696,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
         raise ValueError("resume and init are exclusive: resume continues a run, init starts one from weights")
     init_ck = None
     history: list[dict] = []            # the stages before this run (see training_history)
+    best: dict = {}                     # the best held-out score so far: {"step", "score", ...}
     if init is not None:
         init_ck = load_checkpoint(init)
         history = training_history(init_ck)
@@ -704,6 +712,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
         stats = ck["stats_obj"]
         step0 = int(ck["step"])
         history = prior_stages(ck)
+        best = dict((ck.get("extra") or {}).get("best") or {})
         if ck.get("optimizer") is None:
             raise InputError(resume, "checkpoint has no optimizer state (an inference export?); it can not be resumed")
         had = (ck.get("extra") or {}).get("windows")
@@ -750,7 +759,22 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
     def save(step):
         save_checkpoint(ckpt_path, model_config=cfg, stats=stats, model_state=net.state_dict(),
                         ema_state=ema.net.state_dict(), optimizer_state=opt.state_dict(), step=step,
-                        train_config=tcfg.to_dict(), extra={"history": history, "windows": len(dataset)})
+                        train_config=tcfg.to_dict(),
+                        extra={"history": history, "windows": len(dataset), "best": best})
+
+    def score(step, logf):
+        bundle = ModelBundle(ema.net, cfg, stats, tcfg.to_dict(), step)
+        res = {k: float(v) for k, v in select(bundle).items()}
+        rec = {"step": step, "select": res, "best": not best or res["score"] < best["score"]}
+        if rec["best"]:
+            best.clear()
+            best.update({"step": step, **res})
+            export_safetensors(out / "best.safetensors", bundle,
+                               extra_meta={"history": json.dumps(history), "select": json.dumps(best)})
+        logf.write(json.dumps(rec) + "\n")
+        logf.flush()
+        log.info("train: step %d held-out score %.4f (best %.4f at step %d)", step, res["score"],
+                 best["score"], best["step"])
 
     t_start = time.perf_counter()
     last = step0
@@ -789,6 +813,8 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
                 acc = dict.fromkeys(acc, 0.0)
                 n_acc, t_last = 0, now
             last = done
+            if select is not None and select_every > 0 and done % select_every == 0 and done != tcfg.steps:
+                score(done, logf)
             if done % tcfg.save_every == 0 and done != tcfg.steps:
                 save(done)
             if max_seconds is not None and time.perf_counter() - t_start > max_seconds and done < tcfg.steps:
@@ -797,10 +823,13 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
                 break
     bar.close()
     end = last                          # tcfg.steps, or where the chunk stopped
+    if select is not None and end == tcfg.steps and best.get("step") != end:
+        with open(log_path, "a") as logf:
+            score(end, logf)
     save(end)
     net.eval()
     bundle = ModelBundle(ema.net, cfg, stats, tcfg.to_dict(), end)
     export_safetensors(out / "model.safetensors", bundle, extra_meta={"history": json.dumps(history)})
     return {"steps": end, "total_steps": tcfg.steps, "start_step": step0, "device": str(dev), "checkpoint": str(ckpt_path),
             "weights": str(out / "model.safetensors"), "log": str(log_path), "records": records,
-            "bundle": bundle}
+            "bundle": bundle, "best": dict(best)}
