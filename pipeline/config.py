@@ -115,6 +115,9 @@ class Config:
     """Seconds one run of ``objects_external_command`` may take before it counts as failed."""
     objects_support: bool = True
     """Add a support where the raw motion sits or lies with nothing under it."""
+    objects_walls: bool = False
+    """Stand a wall (a slab 2.5 m high) on the floor's far edge, behind the raw body. Off by
+    default: where the floor mask climbs the wall's lower band, the edge is not the wall's foot."""
     scene_sdf_step: float = 0.05
     """Spacing (metres) of the assembled scene's signed-distance grid (``scene/sdf.npz``)."""
     keyframe_every: int = 15

@@ -10,7 +10,7 @@ import trimesh
 
 import scene_fixture as F
 from scenemi.errors import InputError
-from stages import assemble, depth
+from stages import assemble, depth, objects
 from stages.detect import regions as R
 from stages.detect import stage as detect
 
@@ -271,3 +271,85 @@ def test_sfm_points_inside_an_object_correct_its_depth(room, tmp_path):
     np.savez(cam_dir / "sfm_points.npz", points=pts.astype(np.float32))
     meta = depth.run(room["tmp"] / "detect", cam_dir / "camera.json", None, tmp_path / "depth", {})
     assert meta["sfm"] is not None and max(r["points"] for r in meta["sfm"]) > 100
+
+
+def test_walls_stand_on_the_floors_far_edge(room, tmp_path):
+    from stages.objects import walls
+
+    edge = room["detect"]["floor"]["far_edge"]
+    assert len(edge["lines"]) == 1 and edge["work_scale"] == 1.0
+    # off by default; on, the back wall's foot is the far edge: its face on y = WALL_Y, facing the camera
+    off = objects.run(room["tmp"] / "detect", None, room["camera_json"], room["motion_npz"], tmp_path / "o0",
+                      {"objects_backend": "extrude"})
+    assert not any(r["label"] == "wall" for r in off["objects"]) and off["meta"]["walls"] == []
+    rec = objects.run(room["tmp"] / "detect", None, room["camera_json"], room["motion_npz"], tmp_path / "o1",
+                      {"objects_backend": "extrude", "objects_walls": True})
+    wall = [r for r in rec["objects"] if r["label"] == "wall"]
+    assert len(wall) == 1 and wall[0]["id"] == "wall0" and wall[0]["source"] == "wall"
+    w = wall[0]
+    foot = np.asarray(w["fit"]["wall"]["foot"])
+    np.testing.assert_allclose(foot[:, 1], F.WALL_Y, atol=0.15)      # 2 px of the edge at 5 m: 13 cm
+    np.testing.assert_allclose(w["fit"]["wall"]["normal"], [0.0, -1.0], atol=0.03)
+    # the picture shows 6.2 m of the wall, but the floor is grown to 2 x 2.3 + 1 m from the camera
+    # only (x = +-2.4 on the wall): the wall's foot stops there
+    assert 3.0 < w["size"][0] < 5.0
+    assert w["size"][1:] == [walls.WALL_THICKNESS_M, walls.WALL_HEIGHT_M]
+    assert w["centre"][1] == pytest.approx(F.WALL_Y + walls.WALL_THICKNESS_M / 2, abs=0.1)
+    assert (tmp_path / "o1" / "wall0.ply").is_file() and rec["meta"]["walls"][0]["added"] == "wall0"
+    scene = assemble.run(tmp_path / "o1", room["camera_json"], room["motion_npz"], tmp_path / "scene",
+                         {"scene_sdf_step": 0.1})
+    from scenemi.core.scene import load_scene
+
+    s = load_scene(tmp_path / "scene" / "sdf.npz")
+    cx, cy = w["centre"][:2]
+    assert s.sdf([[cx, cy, 1.0]])[0] < 0 < s.sdf([[cx, cy - 0.3, 1.0]])[0]      # in the slab, in front of it
+    assert scene["raw_motion"]["inside_frame_ratio"] == 0.0
+
+
+def test_walls_step_back_from_the_body_or_give_way():
+    from stages.objects import walls
+
+    K, M = F.camera()
+    cam = walls.Camera(K, M, F.WIDTH, F.HEIGHT)
+    # the image line of the floor's y = 4 line, as the detect stage writes it (working pixels)
+    P = np.array([[-3.0, 4.0, 0.0], [3.0, 4.0, 0.0]])
+    uv, _ = cam.project(P)
+    a = (uv[1, 1] - uv[0, 1]) / (uv[1, 0] - uv[0, 0])
+    edge = {"lines": [{"slope": a, "intercept": uv[0, 1] - a * uv[0, 0], "x_min": 0.0, "x_max": F.WIDTH - 1.0,
+                       "columns": F.WIDTH}], "work_scale": 1.0}
+    (foot,) = walls.wall_feet(edge, cam, reach_m=20.0)
+    np.testing.assert_allclose([foot["p0"][1], foot["p1"][1]], 4.0, atol=1e-6)
+    np.testing.assert_allclose(foot["normal"], [0.0, -1.0], atol=1e-9)
+    assert walls.clear_of_body(foot, np.array([[0.0, 2.0, 1.0]]))["pushed_m"] == 0.0
+    moved = walls.clear_of_body(foot, np.array([[0.0, 3.95, 1.0]]))          # a hand 5 cm from it
+    assert moved["pushed_m"] == pytest.approx(walls.BODY_RADIUS_M - 0.05) and moved["p0"][1] == pytest.approx(4.1)
+    assert "no wall there" in walls.clear_of_body(foot, np.array([[0.0, 4.6, 1.0]]))["dropped"]
+    # a joint beyond the foot's ends does not push it
+    far_side = np.array([[foot["p1"][0] + 1.0, 4.5, 1.0]])
+    assert walls.clear_of_body(foot, far_side)["pushed_m"] == 0.0
+    # the floor grown no farther than the line: it is the floor's reach
+    (gone,) = walls.wall_feet(edge, cam, reach_m=4.0)
+    assert gone["dropped"] == "it is the floor's reach, not a wall"
+    shape, params = walls.wall_shape(foot, "wall0")
+    from stages.objects import retrieval as rt
+
+    V = rt.place(shape.vertices, params, 0.0)
+    assert V[:, 1].min() == pytest.approx(4.0, abs=1e-9) and V[:, 1].max() == pytest.approx(4.0 + walls.WALL_THICKNESS_M)
+    assert V[:, 2].max() == pytest.approx(walls.WALL_HEIGHT_M)
+
+
+def test_walls_benchmark_on_the_test_room(room, tmp_path):
+    from helpers import load_script
+    from scenemi.core.motion import save_motion
+
+    bw = load_script("benchmarks/walls.py", "walls_benchmark")
+    truth = tmp_path / "truth"
+    truth.mkdir()
+    cam = json.loads(room["camera_json"].read_text())
+    clip = room["tmp"].name              # the fixture's folder is a results folder's clip
+    (truth / f"{clip}.camera.json").write_text(json.dumps({**cam, "wall": {"normal": [0.0, -1.0, 0.0], "y": F.WALL_Y}}))
+    save_motion(truth / f"{clip}.motion.npz", room["motion"])
+    (row,) = bw.clip_walls(clip, room["tmp"].parent, truth)
+    assert row["tilt_deg"] < 2.0 and abs(row["dist_err_m"]) < 0.15 and row["pushed_m"] == 0.0
+    assert row["true_dist_m"] == pytest.approx(F.WALL_Y - 2.3, abs=0.05)
+    assert "| kept |" in bw.markdown([row])

@@ -296,6 +296,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
     log.info("floor: %.0f%% of the picture, grown from %d foot contacts (%s)", 100 * finfo.get("fraction", 0.0),
              finfo["seeds"], finfo["seed_source"])
     edge, einfo = R.far_edge(floor)
+    einfo["work_scale"] = s          # the lines are in working pixels: full-size pixels x s (objects' walls)
     regions = R.object_regions(floor, edge, fdepth, work)
     if person is not None:   # the person of a moving camera's frame is not furniture
         pw = R.to_work(person.astype(np.uint8), s, nearest=True).astype(bool)

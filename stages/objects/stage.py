@@ -62,7 +62,7 @@ from scenemi import __version__
 from scenemi.core.io.atomic import discard_dir, publish_dir, temp_dir_for, write_json
 from scenemi.errors import InputError
 
-from . import completion, extrude as ex, external as ext, retrieval as rt
+from . import completion, extrude as ex, external as ext, retrieval as rt, walls
 from .shapes import FreeSpace, Shape, from_item, from_mesh
 from .silhouette import Camera, outline, render_silhouette, visible_iou
 
@@ -86,6 +86,7 @@ DEFAULTS = {
     "objects_min_iou": 0.25,
     "objects_occlusion_fraction": 0.9,
     "objects_support": True,
+    "objects_walls": False,                  # the floor's far edge as upright slabs (.walls)
     "objects_chair_prior": True,             # Objectron's 3D chair box as a soft yaw prior
     "objects_yaw_prior_weight": 0.25,        # its weight (times its confidence) against the IoU
     "objects_yaw_prior_min_conf": 0.3,       # below it the box is as often turned front to back
@@ -99,7 +100,7 @@ ON_DEPTH_M = 0.2
 #: Overlay: width at most, colours (BGR) per source.
 OVERLAY_WIDTH = 1280
 COLOURS = {"catalogue": (60, 200, 60), "extruded": (0, 165, 255), "external": (255, 160, 0),
-           "support": (255, 0, 255)}
+           "support": (255, 0, 255), "wall": (200, 200, 200)}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -115,8 +116,9 @@ def options(cfg: dict | None) -> dict:
                                "catalogue, extrude, external")
     if out["objects_backend"] == "external" and not out["objects_external_command"]:
         raise InputError(None, "config key 'objects_backend' is 'external' but 'objects_external_command' is not set")
-    if isinstance(out["objects_support"], str):        # "--config objects_support=false" is a string
-        out["objects_support"] = out["objects_support"].strip().lower() in ("1", "true", "yes", "on")
+    for key in ("objects_support", "objects_walls"):
+        if isinstance(out[key], str):        # "--config objects_support=false" is a string
+            out[key] = out[key].strip().lower() in ("1", "true", "yes", "on")
     lo, hi = [float(v) for v in out["objects_scale_bounds"]]
     if not 0 < lo <= 1 <= hi:
         raise InputError(None, f"config key 'objects_scale_bounds': {lo}, {hi} must bracket 1")
@@ -562,9 +564,36 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
                 log.info("support (%s, frames %d-%d): no object carries it: added %s, %.2fx%.2f m, top %.2f m",
                          sup["type"], *sup["frames"], sid, sup["size"][0], sup["size"][1], sup["top"])
 
+        # --- walls: the floor's far edge ---------------------------------------------------------
+        walls_meta = []
+        if opt["objects_walls"]:
+            floor = det.get("floor") or {}
+            joints = None if motion is None else np.asarray(motion.joints)[np.asarray(motion.valid, bool)]
+            feet = walls.wall_feet(floor.get("far_edge") or {}, cam, floor.get("reach_m"),
+                                   None if joints is None else joints[:, 0, :2])
+            for k, foot in enumerate(feet):
+                foot = walls.clear_of_body(foot, None if joints is None else joints.reshape(-1, 3))
+                meta = {"line": k, "columns": foot["columns"]}
+                if "dropped" in foot:
+                    log.info("wall %d (far-edge line of %d columns): dropped: %s", k, foot["columns"], foot["dropped"])
+                    walls_meta.append({**meta, "dropped": foot["dropped"]})
+                    continue
+                wid = f"wall{k}"
+                shape, params = walls.wall_shape(foot, wid)
+                rec = _record(wid, "wall", "wall", shape, params, 0.0,
+                              fit={"wall": {"foot": [[round(float(v), 4) for v in foot[e]] for e in ("p0", "p1")],
+                                            "normal": [round(float(v), 4) for v in foot["normal"]],
+                                            "pushed_m": foot["pushed_m"]}})
+                rec.update(score=foot["score"], label_source="far edge", on=None)
+                records[wid], placed[wid] = rec, (shape, 1.0)
+                walls_meta.append({**meta, "added": wid, "pushed_m": foot["pushed_m"]})
+                log.info("wall %d: %s, %.2f m long, %.2f m from the camera%s", k, wid, rec["size"][0],
+                         float(np.dot(cam.centre[:2] - foot["p0"], foot["normal"])),
+                         f", moved back {foot['pushed_m']:.2f} m behind the raw body" if foot["pushed_m"] else "")
+
         # --- outputs -------------------------------------------------------------------------
         ordered = [records[str(o["id"])] for o in det["objects"] if str(o["id"]) in records] + \
-                  [r for r in records.values() if r["source"] == "support"]
+                  [r for r in records.values() if r["source"] in ("support", "wall")]
         for r in ordered:
             shape, s = placed[r["id"]]
             _write_mesh(tmp / r["mesh"], shape, s)
@@ -576,7 +605,7 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
                      "frame": "world (z up, floor z = 0); pose: object frame -> world; meshes in the object frame "
                               "(base on z = 0, centred on x = y = 0, front +y)",
                      "backend": backend, "n_detected": len(det["objects"]), "n_dropped": dropped,
-                     "n_objects": len(ordered), "skipped": skipped, "supports": supports_meta,
+                     "n_objects": len(ordered), "skipped": skipped, "supports": supports_meta, "walls": walls_meta,
                      "catalogue": None if lib is None else {"path": str(opt["furniture"] or "shipped"),
                                                             "items": len(lib), "fingerprint": lib.fingerprint},
                      "image": {"width": W, "height": H, "background": str(bg_path) if plate is not None else None},
@@ -595,7 +624,7 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
             shutil.rmtree(scratch, ignore_errors=True)
     log.info("objects: %d placed (%s), %d skipped, in %.1f s", len(ordered),
              ", ".join(f"{sum(r['source'] == s for r in ordered)} {s}" for s in ("catalogue", "extruded", "external",
-                                                                                 "support")
+                                                                                 "support", "wall")
                        if any(r["source"] == s for r in ordered)) or "none", len(skipped), result["meta"]["seconds"])
     return result
 

@@ -18,7 +18,7 @@ rule objects:
         objects_json=LAYOUT.pattern("objects_json"),
     params:
         cfg=stage_config("furniture", "objects_backend", "objects_external_command", "objects_external_timeout_s",
-                         "objects_support"),
+                         "objects_support", "objects_walls"),
     resources:
         # a GPU only for the GPU backend; nothing at all otherwise (sbatch gets no --gpus=0)
         **({"gpu": 1} if config["objects_backend"] == "external" else {}),

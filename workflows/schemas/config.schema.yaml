@@ -263,3 +263,7 @@ properties:
     type: boolean
     default: true
     description: Add a support (a box of the right height) where the raw motion sits or lies with nothing under it.
+  objects_walls:
+    type: boolean
+    default: false
+    description: Stand a wall (a slab 2.5 m high) on the floor's far edge, behind the raw body (off by default, see docs/scene.md).
