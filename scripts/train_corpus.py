@@ -11,11 +11,11 @@ A chunk: ``--max-minutes`` stops the run with a resumable ``checkpoint.pt`` (and
 exported); ``--resume OUT/checkpoint.pt`` continues it with the run's own settings, exactly, given
 the same windows: repeat the dataset's options (``--rooms``, ``--furniture``, ``--short-clips``).
 
-``--select-on SET`` scores the EMA weights every ``--select-every`` steps on windows of a held-out
+``--select-on SET[,SET...]`` scores the EMA weights every ``--select-every`` steps on windows of a held-out
 evaluation set (``scenemi.data.corpus.EVAL_SETS``; :class:`scenemi.model.select.HeldOutScore`: the
 default output's MPJE-all over slerp interpolation's, noisy keys every 15 and clean keys every
-60 frames) and keeps the best in ``OUT/best.safetensors``. Report on the other sets: the one
-selected on is no longer held out.
+60 frames; several sets: the mean of their scores) and keeps the best in ``OUT/best.safetensors``.
+Report on the other sets: a set selected on is no longer held out.
 
 With ``--furniture`` a ``--room-fraction`` of the training windows (chosen by their seed, so the
 same windows every epoch) get a deterministic synthetic room from ``scenemi.data.rooms``; the others
@@ -80,8 +80,9 @@ def main() -> None:
                          "on the box of its keys' pelvis (a 4 s walk leaves the first); with --init the new "
                          "layer that tells the network where its grid is starts at zero. Default: the "
                          "checkpoint's with --resume / --init, else the preset's")
-    ap.add_argument("--select-on", metavar="SET", help="keep the weights best on this evaluation set "
-                                                       "(e.g. cmu) in OUT/best.safetensors")
+    ap.add_argument("--select-on", metavar="SET[,SET]", help="keep the weights best on this evaluation set "
+                                                            "(e.g. cmu; several joined by commas: the mean of "
+                                                            "their scores) in OUT/best.safetensors")
     ap.add_argument("--select-every", type=int, default=250, help="score the weights every this many steps")
     ap.add_argument("--select-windows", type=int, default=8, help="windows of the set scored (at most)")
     ap.add_argument("--select-steps", type=int, default=25, help="respaced sampling steps of a score")
@@ -139,9 +140,9 @@ def main() -> None:
             tcfg = tcfg.replace(steps=args.steps)
     select = None
     if args.select_on:
-        from scenemi.model.select import HeldOutScore
+        from scenemi.model.select import CombinedScore
 
-        select = HeldOutScore.from_corpus(args.corpus, args.select_on, args.select_windows, steps=args.select_steps)
+        select = CombinedScore.from_corpus(args.corpus, args.select_on, args.select_windows, steps=args.select_steps)
     summary = train(ds, None if args.resume else model_config, tcfg, args.out, resume=args.resume, init=args.init,
                     device=args.device, stats=stats,
                     max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,

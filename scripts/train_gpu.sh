@@ -14,7 +14,7 @@
 # SHORTCUT_BOOST times as often (default 5); LAMBDA_PEN sets the scene-penetration loss (default 0);
 # SHORT_CLIPS=30 trains on clips shorter than a window too (held at their last pose);
 # GRID_CENTRE=keys centres the network's occupancy grid on the window's keys (a fresh run; a resumed
-# one keeps its checkpoint's). SELECT_ON=cmu keeps in OUT/best.safetensors the weights best on that
+# one keeps its checkpoint's). SELECT_ON=cmu (or cmu,bandai_feminine) keeps in OUT/best.safetensors the weights best on that
 # held-out evaluation set, scored every SELECT_EVERY steps (default 1000): longer training on one
 # studio costs the others, so ship best.safetensors after checking it on the sets not selected on.
 set -euo pipefail

@@ -74,3 +74,18 @@ def test_run_keeps_its_best_weights_and_a_resumed_run_compares_against_them(tmp_
         torch.testing.assert_close(a["model"][k], b["model"][k], rtol=0, atol=0)
         torch.testing.assert_close(a["model"][k], c["model"][k], rtol=0, atol=0)
     assert not np.allclose(a["ema"][k].numpy(), at4["ema"][k].numpy())   # steps 5-6 did move the weights
+
+
+def test_several_sets_weigh_alike(tmp_path):
+    from scenemi.model.select import CombinedScore
+
+    small = HeldOutScore([synthetic_motion(121, seed=3)], steps=2, name="small")
+    big = HeldOutScore([synthetic_motion(121, seed=s) for s in (4, 5, 6)], steps=2, name="big")
+    out = train(MotionWindowDataset([synthetic_motion(121, seed=3)]), "tiny", TRAIN_PRESETS["tiny"].replace(steps=2),
+                tmp_path, progress=False, device="cpu")
+    both = CombinedScore([small, big])(out["bundle"])
+    assert both["small/score"] == small(out["bundle"])["score"] and both["big/score"] == big(out["bundle"])["score"]
+    assert both["score"] == pytest.approx((both["small/score"] + both["big/score"]) / 2)
+    assert set(both) == {"score", *(f"{n}/{k}" for n in ("small", "big") for k in ("noisy_15", "clean_60", "score"))}
+    with pytest.raises(InputError, match="no evaluation set named"):
+        CombinedScore.from_corpus(tmp_path, " , ")

@@ -100,3 +100,30 @@ class HeldOutScore:
             quiet.setLevel(level)
         out["score"] = float(np.mean(list(out.values())))
         return out
+
+
+@dataclass
+class CombinedScore:
+    """Several held-out sets scored together: each set's :class:`HeldOutScore`, and the mean of
+    their scores as ``"score"`` (so that a set with more windows does not outweigh a smaller
+    one). Keys ``"<set>/<setting>"`` and ``"<set>/score"`` hold each set's figures."""
+
+    parts: list[HeldOutScore]
+
+    @classmethod
+    def from_corpus(cls, corpus_dir, set_names, max_windows: int = 8, **kw) -> "CombinedScore | HeldOutScore":
+        """One set (a name) gives its :class:`HeldOutScore`; several (a list, or names joined by
+        commas) give their combination."""
+        names = [n.strip() for n in (set_names.split(",") if isinstance(set_names, str) else set_names) if n.strip()]
+        if not names:
+            raise InputError(None, "checkpoint selection: no evaluation set named")
+        parts = [HeldOutScore.from_corpus(corpus_dir, n, max_windows, **kw) for n in names]
+        return parts[0] if len(parts) == 1 else cls(parts)
+
+    def __call__(self, bundle) -> dict:
+        out = {}
+        for part in self.parts:
+            for k, v in part(bundle).items():
+                out[f"{part.name}/{k}"] = v
+        out["score"] = float(np.mean([out[f"{p.name}/score"] for p in self.parts]))
+        return out
