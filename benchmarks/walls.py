@@ -44,19 +44,18 @@ def clip_walls(clip: str, results: Path, truth_dir: Path = TRUTH) -> list[dict]:
     lay = Layout(results)
     det = json.loads(lay.detect_json(clip).read_text())
     W, H = int(det["width"]), int(det["height"])
-    edge = dict((det.get("floor") or {}).get("far_edge") or {})
-    edge.setdefault("work_scale", working_scale(W, H))
-    cam = read_camera(lay.camera_json(clip), W, H, logging.getLogger("benchmarks.walls"))
+    floor = dict(det.get("floor") or {})
+    floor["far_edge"] = {"work_scale": working_scale(W, H), **(floor.get("far_edge") or {})}
+    cam = read_camera(lay.camera_json(clip), W, H, logging.getLogger("benchmarks.walls"))   # frame 0's pose
     raw = load_motion(lay.motion_raw(clip))
     J = np.asarray(raw.joints)[np.asarray(raw.valid, bool)]
     tcam = json.loads((truth_dir / f"{clip}.camera.json").read_text())
-    A = alignment(tcam["cam2world"], json.loads(lay.camera_json(clip).read_text())["cam2world"])
+    A = alignment(tcam["cam2world"], cam.cam2world)
     true_n, true_y = np.asarray(tcam["wall"]["normal"], float), float(tcam["wall"]["y"])
     pelvis = load_motion(truth_dir / f"{clip}.motion.npz").joints[:, 0].mean(0)
     rows = []
-    feet = walls.wall_feet(edge, cam, (det.get("floor") or {}).get("reach_m"), J[:, 0, :2])
+    feet = walls.walls_of_floor(floor, cam, J)
     for k, foot in enumerate(feet):
-        foot = walls.clear_of_body(foot, J.reshape(-1, 3))
         row = {"clip": clip, "line": k, "columns": foot["columns"]}
         if "dropped" in foot:
             rows.append({**row, "dropped": foot["dropped"]})

@@ -823,7 +823,7 @@ def train(dataset: WindowDataset, model_config: ModelConfig | str | None, train_
                 break
     bar.close()
     end = last                          # tcfg.steps, or where the chunk stopped
-    if select is not None and end == tcfg.steps and best.get("step") != end:
+    if select is not None and end == tcfg.steps and end > step0:     # this call reached the end
         with open(log_path, "a") as logf:
             score(end, logf)
     save(end)

@@ -567,12 +567,8 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
         # --- walls: the floor's far edge ---------------------------------------------------------
         walls_meta = []
         if opt["objects_walls"]:
-            floor = det.get("floor") or {}
             joints = None if motion is None else np.asarray(motion.joints)[np.asarray(motion.valid, bool)]
-            feet = walls.wall_feet(floor.get("far_edge") or {}, cam, floor.get("reach_m"),
-                                   None if joints is None else joints[:, 0, :2])
-            for k, foot in enumerate(feet):
-                foot = walls.clear_of_body(foot, None if joints is None else joints.reshape(-1, 3))
+            for k, foot in enumerate(walls.walls_of_floor(det.get("floor") or {}, cam, joints)):
                 meta = {"line": k, "columns": foot["columns"]}
                 if "dropped" in foot:
                     log.info("wall %d (far-edge line of %d columns): dropped: %s", k, foot["columns"], foot["dropped"])

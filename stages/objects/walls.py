@@ -82,8 +82,7 @@ def wall_feet(far_edge: dict, cam: Camera, reach_m: float | None, path_xy: np.nd
                    f"its foot is farther than {MAX_WALL_DIST_M:g} m from the camera or {PATH_MARGIN_M:g} m from the path")
             out.append({**rec, "dropped": why})
             continue
-        ok = near
-        idx = np.nonzero(ok)[0]
+        idx = np.nonzero(near)[0]
         p0, p1 = P[idx[0], :2], P[idx[-1], :2]
         d = p1 - p0
         L = float(np.linalg.norm(d))
@@ -118,6 +117,14 @@ def clear_of_body(foot: dict, joints: np.ndarray | None) -> dict:
         return foot
     foot["p0"], foot["p1"], foot["pushed_m"] = p0 - n * need, p1 - n * need, round(need, 4)
     return foot
+
+
+def walls_of_floor(floor: dict, cam: Camera, joints: np.ndarray | None = None) -> list[dict]:
+    """Steps 1 and 3 for the detect stage's ``floor`` record: each far-edge line's foot, moved
+    back behind (or given way to) the raw body's ``joints`` (N, 22, 3), world frame, valid frames."""
+    feet = wall_feet(floor.get("far_edge") or {}, cam, floor.get("reach_m"),
+                     None if joints is None else joints[:, 0, :2])
+    return [clear_of_body(f, None if joints is None else joints.reshape(-1, 3)) for f in feet]
 
 
 def wall_shape(foot: dict, shape_id: str) -> tuple[Shape, np.ndarray]:
