@@ -121,7 +121,7 @@ def plot_example(path: Path, title: str, gt: Motion, runs: dict[str, Motion], ke
 
 
 def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int, body, seeds=None,
-                eta=None, t_star=None, collision_guidance: float = 0.0) -> list[Motion]:
+                eta=None, t_star=None, collision_guidance: float = 0.0, key_validation: bool = True) -> list[Motion]:
     """Raw SceneMI samples (no foot lock) of every window, batched (window i seeded with seeds[i],
     default i: the same result as one by one)."""
     from scenemi.model.sampler import inbetween_many, prepare_keys
@@ -129,7 +129,7 @@ def run_scenemi(bundle, kins: list[Motion], keys: np.ndarray, scenes, steps: int
     seeds = range(len(kins)) if seeds is None else seeds
     seqs = [prepare_keys(k, keys, scene=s, fps=k.fps, seed=int(i)) for i, k, s in zip(seeds, kins, scenes)]
     return inbetween_many(seqs, bundle, steps=steps, body=body, seam_smoothing=False, foot_lock=False, eta=eta,
-                          t_star=t_star, collision_guidance=collision_guidance)
+                          t_star=t_star, collision_guidance=collision_guidance, key_validation=key_validation)
 
 
 def post_processed(motions):
@@ -299,6 +299,8 @@ def main() -> None:
     ap.add_argument("--collision-guidance", type=float, default=0.0, metavar="ETA",
                     help="with --furniture: also SceneMI with collision guidance of this step (the sampler's step "
                          "2b), as the row scenemi_collision_guidance")
+    ap.add_argument("--no-key-validation", action="store_true", help="the network's output as sampled: no blend "
+                    "towards interpolation where held-out keys say it is closer (scenemi.model.keyval)")
     ap.add_argument("--threads", type=int)
     ap.add_argument("--figures", type=Path, help="write one PNG per setting (the first window) into this folder")
     ap.add_argument("--figure-window", type=int, default=0, help="which window the figures show")
@@ -366,7 +368,8 @@ def main() -> None:
         kins = [noisy_keys(gt, keys, level, seed=i) if level > 0 else gt for i, gt in enumerate(gts)]
         runs = {"ground_truth": gts, "interpolation": [interpolate(k, keys) for k in kins]}
         t0 = time.perf_counter()
-        raw = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body, t_star=args.t_star)
+        raw = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body, t_star=args.t_star,
+                          key_validation=not args.no_key_validation)
         timings[f"{name}/no_scene"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         runs["scenemi_no_scene"] = post_processed(raw)
@@ -374,13 +377,14 @@ def main() -> None:
         runs["scenemi_no_scene_raw"] = raw
         if rooms:
             t0 = time.perf_counter()
-            raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body, t_star=args.t_star)
+            raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body, t_star=args.t_star,
+                          key_validation=not args.no_key_validation)
             timings[f"{name}/scene"] = time.perf_counter() - t0
             runs["scenemi"], runs["scenemi_raw"] = post_processed(raw), raw
             if args.collision_guidance > 0:
                 t0 = time.perf_counter()
                 raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body, t_star=args.t_star,
-                                  collision_guidance=args.collision_guidance)
+                                  collision_guidance=args.collision_guidance, key_validation=not args.no_key_validation)
                 timings[f"{name}/scene_collision_guidance"] = time.perf_counter() - t0
                 runs["scenemi_collision_guidance"] = post_processed(raw)
         if nfull:
@@ -388,7 +392,8 @@ def main() -> None:
             t0 = time.perf_counter()
             full = run_scenemi(bundle, [kins[i] for i in full_idx], keys,
                                [rooms[i] if rooms else None for i in full_idx], bundle.config.diffusion_steps, body,
-                               seeds=full_idx, eta=args.full_eta, t_star=args.t_star)
+                               seeds=full_idx, eta=args.full_eta, t_star=args.t_star,
+                               key_validation=not args.no_key_validation)
             timings[f"{name}/1000_steps"] = time.perf_counter() - t0
             runs["scenemi_1000_steps"] = post_processed(dict(zip(full_idx.tolist(), full)))
             runs[f"scenemi_{args.steps}_steps_same_windows"] = {i: runs[main_run][i] for i in full_idx.tolist()}
@@ -428,6 +433,7 @@ def main() -> None:
               "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "set": args.eval_set, "windows": len(windows),
               "steps": args.steps, "full_eta": args.full_eta,
               "t_star": default_t_star(bundle.config) if args.t_star is None else args.t_star,
+              "key_validation": not args.no_key_validation,
               "rooms": bool(rooms) and args.room_kind, "shortcut_grid_coverage": coverage, "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
               "label": args.label, "summary": summary, "checks": verdicts, "held_out_checks": verdicts_held_out, "jerk_by_key_distance": jerk_near_keys,

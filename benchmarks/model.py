@@ -123,8 +123,11 @@ def main() -> None:
     res["guided_pass_ms"] = 1000 * res["window_100_steps_s"] / 100
     m = motions[0].slice(0, cfg.window)
     t = time.perf_counter()
+    inbetween(m, list(range(0, cfg.window, 15)), scene=scene, model=bundle, steps=100, key_validation=False)
+    res["inbetween_100_steps_no_key_validation_s"] = time.perf_counter() - t
+    t = time.perf_counter()
     inbetween(m, list(range(0, cfg.window, 15)), scene=scene, model=bundle, steps=100)
-    res["inbetween_100_steps_s"] = time.perf_counter() - t
+    res["inbetween_100_steps_s"] = time.perf_counter() - t   # the default: the thinned keys in the same batch
     t = time.perf_counter()
     inbetween(m, list(range(0, cfg.window, 15)), scene=scene, model=bundle, steps=100, collision_guidance=3.0)
     res["inbetween_100_steps_collision_guidance_s"] = time.perf_counter() - t

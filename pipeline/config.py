@@ -141,6 +141,11 @@ class Config:
     refine_floor_contact: bool = True
     """Lift the refined body out of the floor (z = 0) where it sinks in (false: as the model leaves
     it; the lift is measured in docs/end-to-end.md)."""
+    refine_key_validation: bool = False
+    """Hold every other key out, in-between the rest too, and blend the refined motion towards the
+    keys' interpolation as far as the held-out keys say the network is worse there (scenemi.model.keyval).
+    Off: on the rendered clips it brings back the captured keys' gliding feet (foot skating 0.071 ->
+    0.098) for a 2% lower W-MPJPE100 (docs/evaluation.md)."""
     refine_t_star: int | None = 20
     """Noise-aware sampling: keys are imputed only while t > T* (paper: 20); null: the model's."""
     refine_overlap: int = 60

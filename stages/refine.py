@@ -60,7 +60,8 @@ def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger) -> Motion:
                                t_star=cfg["refine_t_star"], overlap=int(cfg["refine_overlap"]), device=device,
                                seed=int(cfg["refine_seed"]), skeleton=keys.skeleton, progress=False,
                                collision_guidance=float(cfg["refine_collision_guidance"]),
-                               floor_contact=bool(cfg["refine_floor_contact"]))
+                               floor_contact=bool(cfg["refine_floor_contact"]),
+                               key_validation=bool(cfg["refine_key_validation"]))
     secs = time.perf_counter() - t0
     out.meta.update({"device": device, "seconds": round(secs, 2),
                      "sampler": f"{'DDPM, all' if int(cfg['refine_steps']) >= 1000 else 'DDIM respaced,'} "

@@ -172,7 +172,7 @@ def _refine(args) -> dict:
         out = refine(motion, scene, every=args.every, median=args.median, sigma=args.sigma, model=bundle,
                      steps=args.steps, guidance=args.guidance, t_star=args.t_star, seed=args.seed,
                      progress=not args.no_progress, collision_guidance=args.collision_guidance,
-                     floor_contact=not args.no_floor_contact)
+                     floor_contact=not args.no_floor_contact, key_validation=args.key_validation)
     except InputError as e:
         raise InputError(e.path or args.motion, e.problem) from None
     secs = time.perf_counter() - t0
@@ -214,7 +214,7 @@ def _sample(args) -> dict:
                         guidance=args.guidance, t_star=args.t_star, eta=args.eta, seed=args.seed,
                         progress=not args.no_progress, collision_guidance=args.collision_guidance,
                         seam_smoothing=not args.no_seam_smoothing, foot_lock=not args.no_foot_lock,
-                        floor_contact=not args.no_floor_contact)
+                        floor_contact=not args.no_floor_contact, key_validation=not args.no_key_validation)
     except InputError as e:
         raise InputError(e.path or args.keyframes, e.problem) from None
     secs = time.perf_counter() - t0
@@ -287,6 +287,9 @@ def add_refine_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--median", type=int, default=5, help="robust pre-filter of the keys: running median frames")
     p.add_argument("--sigma", type=float, default=2.0, help="... then a Gaussian of this many frames (0: off)")
     p.add_argument("--t-star", type=int, default=20, help="T*: keys imputed while t > T* (default 20)")
+    p.add_argument("--key-validation", action="store_true",
+                   help="blend towards the keys' interpolation where held-out keys say it is closer (off here: "
+                        "it brings back the captured keys' gliding feet; scenemi.model.keyval)")
     _common_model_args(p)
     p.set_defaults(func=_refine)
     return p
@@ -307,6 +310,9 @@ def add_sample_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--eta", type=float, help="DDIM eta (default 0; 1 with --steps 1000 = ancestral DDPM)")
     p.add_argument("--no-seam-smoothing", action="store_true",
                    help="no key-seam smoothing (the poses around each key as the network made them)")
+    p.add_argument("--no-key-validation", action="store_true",
+                   help="keep the network's output where held-out keys say interpolating them is closer "
+                        "(scenemi.model.keyval; halves the sampling time)")
     p.add_argument("--no-foot-lock", action="store_true", help="keep the raw samples: no foot-contact clean-up")
     _common_model_args(p)
     p.set_defaults(func=_sample)

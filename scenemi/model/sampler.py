@@ -39,6 +39,11 @@ are cross-faded (6D rotations and translation, linear weights), so there is no s
 is canonicalised at its first key (the first frame for k > 0); the result is mapped back to the
 world frame and its joints are FK of its rotations on the subject skeleton.
 
+**Validation on the keys** (``key_validation``, on by default): every other key is held out and the
+thinned keys are in-betweened too (same batches); where the network misses the held-out keys by
+more than interpolating them does, the raw result is blended towards the keys' interpolation
+(:mod:`scenemi.model.keyval`); ``meta['key_validation']`` records what was measured.
+
 **Key seams** (``seam_smoothing``, on by default): the whole result then goes once through the
 key-seam smoothing of :mod:`scenemi.model.seams` (poses near each key and near the last frame each
 window inherited, ``meta['window_seams']``, smoothed over a few frames, so they do not stand out
@@ -53,12 +58,13 @@ from __future__ import annotations
 import logging
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
 from scenemi.core import rotations as rot
+from scenemi.core.baselines import interpolate
 from scenemi.model.checkpoint import ModelBundle, checkpoint_or_default, load_model
 from scenemi.model.diffusion import DDIMSampler
 from scenemi.errors import InputError
@@ -66,6 +72,8 @@ from scenemi.model.footlock import DEFAULT as FOOT_LOCK_DEFAULT
 from scenemi.model.floor import DEFAULT as FLOOR_DEFAULT
 from scenemi.model.floor import FloorContactConfig, floor_contact_motion, ground_motion
 from scenemi.model.footlock import FootLockConfig, foot_lock_motion
+from scenemi.model.keyval import DEFAULT as KEY_VALIDATION_DEFAULT
+from scenemi.model.keyval import KeyValidationConfig, blend, blend_weight, thin_keys
 from scenemi.core.features import FEATURE_DIM, apply_transform, canonical_transform, encode, shape_feature
 from scenemi.core.motion import Motion
 from scenemi.core.scene import Scene, load_scene
@@ -439,15 +447,14 @@ class _State:
         ex = (final_imp & w["user"])[real]
         self.exact[fr[ex]] = True
 
-    def motion(self, meta: dict, seams: SeamConfig | None, foot_lock: FootLockConfig | None,
-               floor: FloorContactConfig | None = None) -> Motion:
+    def raw_motion(self, meta: dict) -> Motion:
+        """The merged windows, before any post-process (exact keys put back)."""
         seq = self.seq
         ex = self.exact
         self.rot[ex], self.tr[ex] = seq.local_rotmats[ex], seq.transl[ex]
         meta["exact_frames"] = np.flatnonzero(ex).tolist()
         meta["window_seams"] = list(self.window_seams)
-        return post_process(Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta), seams, foot_lock, floor,
-                            body=self.body)
+        return Motion(self.rot, self.tr, seq.skeleton, seq.fps, None, meta)
 
 
 def post_process(motion: Motion, seam_smoothing: bool | SeamConfig = True,
@@ -484,8 +491,10 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                    device=None, body=None, progress: bool = False,
                    seam_smoothing: bool | SeamConfig = True,
                    foot_lock: bool | FootLockConfig = True, collision_guidance: float = 0.0,
-                   floor_contact: bool | FloorContactConfig = False) -> list[Motion]:
-    """In-between several key sequences, their k-th windows denoised together in one batch."""
+                   floor_contact: bool | FloorContactConfig = False,
+                   key_validation: bool | KeyValidationConfig = True) -> list[Motion]:
+    """In-between several key sequences, their k-th windows denoised together in one batch (with
+    ``key_validation``, each sequence's thinned keys too: :mod:`scenemi.model.keyval`)."""
     bundle = _resolve_model(model, device)
     cfg = bundle.config
     T = cfg.diffusion_steps
@@ -502,6 +511,7 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
     seams = _config(seam_smoothing, SeamConfig, SEAM_DEFAULT)
     lock = _config(foot_lock, FootLockConfig, FOOT_LOCK_DEFAULT)
     floor = _config(floor_contact, FloorContactConfig, FLOOR_DEFAULT)
+    kv = _config(key_validation, KeyValidationConfig, KEY_VALIDATION_DEFAULT)
     if (floor is not None or any(scene_has_geometry(s.scene) for s in sequences)) and body is None:
         from scenemi.core.body import BodyModel
 
@@ -519,6 +529,16 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
             log.warning("key frames up to %d frames apart: windows advance %d frames at a time, so a window may "
                         "have to reach a far key from an extrapolated pose", int(gaps.max()), cfg.window - overlap)
         states.append(_State(s, bundle, overlap, body))
+    # step 2 of scenemi.model.keyval: the thinned keys of each sequence ride in the same batches
+    thinned = {}
+    if kv is not None:
+        for i, st in enumerate(list(states)):
+            kept, held = thin_keys(np.flatnonzero(st.seq.key_mask), kv.max_gap)
+            if held.size:
+                mask = np.zeros(st.seq.length, bool)
+                mask[kept] = True
+                thinned[i] = (len(states), kept, held)
+                states.append(_State(replace(st.seq, key_mask=mask), bundle, overlap, body))
     n_windows = max(len(st.starts) for st in states)
     for k in range(n_windows):
         active = [st for st in states if k < len(st.starts)]
@@ -538,7 +558,7 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
         for b, (st, w) in enumerate(zip(active, ws)):
             st.commit(k, w, x_raw[b], fin[b])
     out = []
-    for st in states:
+    for i, st in enumerate(states[:len(sequences)]):
         seq = st.seq
         meta = {"frame": "world", "producer": "scenemi.inbetween", "steps": int(steps), "guidance": float(guidance),
                 "collision_guidance": float(collision_guidance),
@@ -548,10 +568,36 @@ def inbetween_many(sequences: list[KeySequence], model=None, *, steps: int = 100
                 "scene": "given" if st.has_scene else "none", "model": bundle.source, "model_config": cfg.name}
         if not st.has_scene:
             meta["scene_note"] = NO_SCENE_MESSAGE
-        result = st.motion(meta, seams, lock, floor)
+        result = st.raw_motion(meta)
+        if kv is not None:
+            result = _validate_on_keys(result, seq, thinned.get(i), states, kv)
+        result = post_process(result, seams, lock, floor, body=st.body)
         _check_key_departure(result, seq)
         out.append(result)
     return out
+
+
+def _validate_on_keys(result: Motion, seq: KeySequence, plan, states: list, kv: KeyValidationConfig) -> Motion:
+    """Steps 3-4 of :mod:`scenemi.model.keyval`: the raw result blended with the keys'
+    interpolation by the weight that the held-out keys give; ``meta['key_validation']`` says what
+    was measured (or why nothing could be)."""
+    if plan is None:
+        result.meta["key_validation"] = {"held_keys": [], "note": "too few keys, or only gaps longer than "
+                                         f"{kv.max_gap} frames once thinned: the network's output is kept"}
+        return result
+    j, kept, held = plan
+    keys = Motion(seq.local_rotmats, seq.transl, seq.skeleton, seq.fps)
+    thin_net = states[j].raw_motion({})
+    a, info = blend_weight(interpolate(keys, kept).joints, thin_net.joints, keys.joints[held], held, seq.length,
+                           kv.sigma)
+    info["kept_keys"] = kept.tolist()
+    blended = blend(interpolate(keys, np.flatnonzero(seq.key_mask)), result, a, keep=result.meta["exact_frames"])
+    blended.meta["key_validation"] = info
+    if info["weight_mean"] < 0.5:
+        log.info("held-out keys: the network's in-between is %.1f cm from them, interpolation's %.1f: blended "
+                 "towards interpolation (weight %.2f on the network)", 100 * info["error_network_m"],
+                 100 * info["error_interpolation_m"], info["weight_mean"])
+    return blended
 
 
 def _check_key_departure(result: Motion, seq: KeySequence) -> None:
@@ -581,7 +627,8 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
               seed: int = 0, overlap: int = DEFAULT_OVERLAP, device=None, skeleton: Skeleton | None = None,
               body=None, progress: bool = False, seam_smoothing: bool | SeamConfig = True,
               foot_lock: bool | FootLockConfig = True, collision_guidance: float = 0.0,
-              floor_contact: bool | FloorContactConfig = False) -> Motion:
+              floor_contact: bool | FloorContactConfig = False,
+              key_validation: bool | KeyValidationConfig = True) -> Motion:
     """Scene-aware motion in-betweening (SceneMI) of key poses, any length, in the world frame.
 
     Args:
@@ -608,6 +655,10 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         floor_contact: put the body on the floor z = 0 where a foot supports it (before the
             foot clean-up), then lift it out of the floor (:mod:`scenemi.model.floor`;
             True, a :class:`FloorContactConfig`, or False: off, as the paper).
+        key_validation: hold every other key out, in-between the rest too, and blend the result
+            towards the keys' interpolation as far as the held-out keys say the network is worse
+            (:mod:`scenemi.model.keyval`; True, a :class:`KeyValidationConfig`, or False: the
+            network's output as sampled, as the paper). Doubles the sampling work.
     Returns:
         a :class:`Motion` of ``length`` frames, world frame; joints are FK of its rotations.
     """
@@ -619,4 +670,5 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
                                "(resample first)")
     return inbetween_many([seq], bundle, steps=steps, guidance=guidance, t_star=t_star, eta=eta, overlap=overlap,
                           body=body, progress=progress, seam_smoothing=seam_smoothing, foot_lock=foot_lock,
-                          collision_guidance=collision_guidance, floor_contact=floor_contact)[0]
+                          collision_guidance=collision_guidance, floor_contact=floor_contact,
+                          key_validation=key_validation)[0]

@@ -93,7 +93,8 @@ class HeldOutScore:
         try:
             for name, keys, kins, interp in self._cases:
                 seqs = [prepare_keys(k, keys, fps=k.fps, seed=i) for i, k in enumerate(kins)]
-                res = inbetween_many(seqs, bundle, steps=self.steps)
+                # the network's own output: selection measures the network, not the safety net
+                res = inbetween_many(seqs, bundle, steps=self.steps, key_validation=False)
                 err = float(np.mean([M.mpje_all(r.joints, gt.joints) for r, gt in zip(res, self.windows)]))
                 out[name] = err / interp
         finally:

@@ -218,6 +218,10 @@ properties:
     type: boolean
     default: true
     description: Lift the refined body out of the floor (z = 0) where it sinks in (false leaves it as the model does).
+  refine_key_validation:
+    type: boolean
+    default: false
+    description: Hold every other key out and blend the refined motion towards the keys' interpolation as far as the held-out keys say the network is worse (off by default, it brings back the captured keys' gliding feet).
   refine_t_star:
     type: [integer, "null"]
     minimum: 0
