@@ -418,6 +418,8 @@ def main() -> None:
                 row = {"window": windows[i][0], **evaluate(mo, gts[i], keys, body, scene)}
                 if "key_departure_m" in mo.meta:   # the sampler's own warning signal (no truth needed)
                     row["key_departure_m"] = mo.meta["key_departure_m"]
+                if "weight_mean" in mo.meta.get("key_validation", {}):   # how far it trusted the network
+                    row["key_validation_weight"] = mo.meta["key_validation"]["weight_mean"]
                 res.setdefault(method, []).append(row)
         jerk_near_keys[name] = {m: jerk_by_key_distance(runs[m], keys)
                                 for m in ("ground_truth", "scenemi_no_scene_raw", "scenemi_no_scene")}
