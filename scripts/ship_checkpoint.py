@@ -17,7 +17,10 @@ writes
 * its entry in ``scenemi/assets/MANIFEST.json`` (size, sha256, source, licence, rebuild).
 
 ``--benchmark`` (the JSON of ``benchmarks/inbetween.py`` run on the shipped file) adds the test
-split table and the targets' pass/fail to the card.
+split table and the targets' pass/fail to the card. ``--weights best`` ships the last run's
+``best.safetensors`` (the EMA weights at the step its held-out score chose, ``--select-on``)
+instead of its final ones; the card then gives that step, the score and the sets it was chosen on,
+and its losses stop there.
 """
 from __future__ import annotations
 
@@ -106,6 +109,7 @@ def loss_table(recs: list[dict], every: int) -> list[str]:
 
 def stage_text(k: int, tcfg: dict, cfg, recs: list[dict], planned: int | None = None,
                stage_args: str = "") -> list[str]:
+    recs = [r for r in recs if "loss" in r]      # the held-out scores of a selected run are records too
     minutes = sum(r["s_per_step"] for r in recs) * tcfg["log_every"] / 60
     start = "from random weights" if k == 0 else f"from the EMA weights of stage {k}, with a fresh optimizer"
     planned = planned or tcfg["steps"]
@@ -132,7 +136,30 @@ def stage_text(k: int, tcfg: dict, cfg, recs: list[dict], planned: int | None = 
     ]
 
 
-def main() -> None:
+def best_weights(run: Path, ck: dict) -> tuple[dict, dict]:
+    """``ck`` with the EMA weights and step of ``run/best.safetensors``, and the selection record
+    (step, score, per-set scores) that chose them."""
+    from safetensors import safe_open
+
+    path = run / "best.safetensors"
+    if not path.exists():
+        raise SystemExit(f"{path}: no best weights (the run was not trained with --select-on)")
+    with safe_open(str(path), "pt") as f:
+        meta = f.metadata()
+        state = {k[len("model."):]: f.get_tensor(k) for k in f.keys() if k.startswith("model.")}
+    chosen = json.loads(meta.get("select", "{}"))
+    if "step" not in chosen or int(meta["step"]) != int(chosen["step"]):
+        raise SystemExit(f"{path}: its metadata does not say which held-out score chose it")
+    return {**ck, "ema": state, "model": None, "step": int(chosen["step"]), "step_end": int(ck["step"])}, chosen
+
+
+def score_parts(chosen: dict) -> dict:
+    """The per-set scores of a selection record (several sets), else its per-setting ratios."""
+    sets = {k: v for k, v in chosen.items() if k.endswith("/score")}
+    return sets or {k: v for k, v in chosen.items() if k not in ("step", "score") and isinstance(v, (int, float))}
+
+
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", type=Path, nargs="+", help="the training runs, first stage first")
     ap.add_argument("--corpus", type=Path, required=True)
@@ -144,9 +171,14 @@ def main() -> None:
     ap.add_argument("--stage-args", default="", help="train_corpus.py options of the given runs that the checkpoint "
                                                      "does not keep (e.g. '--short-clips 30 --balance-sources 0.7')")
     ap.add_argument("--data", default="", help="a line on the given runs' data (with --previous-card)")
-    args = ap.parse_args()
+    ap.add_argument("--weights", choices=("final", "best"), default="final",
+                    help="the last run's final EMA weights, or its best.safetensors (chosen by --select-on)")
+    args = ap.parse_args(argv)
 
     ck = load_checkpoint(args.runs[-1] / "checkpoint.pt")
+    chosen = None
+    if args.weights == "best":
+        ck, chosen = best_weights(args.runs[-1], ck)
     cfg, tcfg = ck["model_config_obj"], ck["train_config"]
     history = training_history(ck)                                  # the stages the weights carry
     # a chunked run stops before its schedule's end: the steps it took, not those it planned
@@ -160,6 +192,8 @@ def main() -> None:
                          f"give the other {len(tcfgs) - n_prev} run(s), first stage first")
     logs = [None] * n_prev + [[json.loads(line) for line in (r / "log.jsonl").read_text().splitlines() if line.strip()]
                               for r in args.runs]
+    if chosen:                                                      # the losses up to the weights shipped
+        logs[-1] = [r for r in logs[-1] if r.get("step", 0) <= chosen["step"]]
     step = sum(int(h["steps"]) for h in history)
     rebuild = rebuild_command(tcfgs, args.room_fraction, prev["commands"] if n_prev else None, args.stage_args,
                               corpus="CORPUS" if not n_prev else "CORPUS4", data=args.data)
@@ -174,6 +208,10 @@ def main() -> None:
         f"The `{cfg.name}` SceneMI network (`scenemi.model.nn.CONFIGS['{cfg.name}']`, key prior `{cfg.key_prior}`), "
         f"trained for {step:,} steps of batch {tcfg['batch_size']} in {len(tcfgs)} stage(s) on {args.machine}. EMA weights "
         f"(decay {tcfg['ema_decay']}), stored as float16, run in float32.",
+        *([f"The weights are the last stage's at step {chosen['step']:,} of {int(ck['step_end']):,}, kept by its held-out "
+           f"score (default output's MPJE-all over slerp interpolation's, `scenemi.model.select`): "
+           f"{chosen['score']:.3f}"
+           + "".join(f", {k} {v:.3f}" for k, v in score_parts(chosen).items()) + "."] if chosen else []),
         "",
         "## Data",
         *([f"- Motion: the train split of the corpus of `scripts/build_corpus.py` over Bandai-Namco dataset 1 and the "
