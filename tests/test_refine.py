@@ -127,8 +127,13 @@ def test_inbetween_command_from_key_poses_spaced_apart(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     res = load_motion(tmp_path / "full.npz")
     assert len(res) == 61 and out["keys"] == 3
+    kv = out["key_validation"]                  # the middle key held out, the weight reported
+    assert kv["held_keys"] == [30] and kv["kept_keys"] == [0, 60] and 0.0 <= kv["weight_mean"] <= 1.0
     ref = import_motion(kfile)
     assert np.linalg.norm(res.joints[[0, 30, 60]] - ref.joints, axis=-1).mean() < 0.05
+    assert main(["inbetween", "--keyframes", str(kfile), "--spacing", "30", "--steps", "10", "--no-progress",
+                 "--no-key-validation", "--out", str(tmp_path / "plain.npz")]) == 0
+    assert json.loads(capsys.readouterr().out)["key_validation"] is False
     # one pose is not enough: the error names the file
     one = tmp_path / "one.bvh"
     export_motion(one, Motion(m.local_rotmats[:1], m.transl[:1], m.skeleton, m.fps))

@@ -183,7 +183,8 @@ def _refine(args) -> dict:
             "seconds": round(secs, 2), "device": str(bundle.device),
             "input_jitter_m": round(keys["noise"]["jitter_rms_m"], 4),
             "key_departure_m": round(out.meta["key_departure_m"], 4),
-            "floor_contact": out.meta.get("floor_contact", False), "ground": out.meta.get("ground", False)}
+            "floor_contact": out.meta.get("floor_contact", False), "ground": out.meta.get("ground", False),
+            "key_validation": out.meta.get("key_validation", False)}
 
 
 def _sample(args) -> dict:
@@ -224,7 +225,8 @@ def _sample(args) -> dict:
             "guidance": args.guidance, "t_star": out.meta["t_star"], "seconds": round(secs, 2),
             "device": str(bundle.device), "max_key_error_m": _key_error(out, motion, np),
             "seam_smoothing": out.meta.get("seam_smoothing", False), "foot_lock": out.meta.get("foot_lock", False),
-            "floor_contact": out.meta.get("floor_contact", False), "ground": out.meta.get("ground", False)}
+            "floor_contact": out.meta.get("floor_contact", False), "ground": out.meta.get("ground", False),
+            "key_validation": out.meta.get("key_validation", False)}
 
 
 def _key_error(out, motion, np) -> float | None:
