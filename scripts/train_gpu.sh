@@ -16,7 +16,8 @@
 # GRID_CENTRE=keys centres the network's occupancy grid on the window's keys (a fresh run; a resumed
 # one keeps its checkpoint's). SELECT_ON=cmu (or cmu,bandai_feminine) keeps in OUT/best.safetensors the weights best on that
 # held-out evaluation set, scored every SELECT_EVERY steps (default 1000): longer training on one
-# studio costs the others, so ship best.safetensors after checking it on the sets not selected on.
+# studio costs the others, so ship best.safetensors after checking it on the sets not selected on
+# (scripts/ship_checkpoint.py OUT --weights best).
 set -euo pipefail
 CORPUS=$1; FURNITURE=$2; OUT=$3; MINUTES=$4; CONFIG=${5:-cpu}; BATCH=${6:-128}
 HERE=$(cd "$(dirname "$0")/.." && pwd)
