@@ -119,3 +119,19 @@ def test_a_network_right_between_keys_is_kept(shipped, walk):
     few = inbetween(kin, [0, 60, 120], **kw)                           # nothing to hold out: unchanged
     assert few.meta["key_validation"]["held_keys"] == []
     np.testing.assert_allclose(few.joints, inbetween(kin, [0, 60, 120], key_validation=False, **kw).joints)
+
+
+def test_a_long_sequence_is_validated_window_by_window(shipped):
+    """Several windows: the thinned run goes through the same windows, the weight varies along the
+    sequence, and the keys met exactly (the pinned ends) stay so."""
+    from scenemi.data.synthetic import synthetic_motion
+
+    torch.set_num_threads(1)
+    m = synthetic_motion(300, seed=2)
+    keys = np.r_[np.arange(0, 300, 15), 299]
+    out = inbetween(m, keys, model=shipped, steps=5, seed=0)
+    info = out.meta["key_validation"]
+    assert out.meta["windows"] >= 4 and len(out) == 300 and np.isfinite(out.joints).all()
+    assert len(info["held_keys"]) == len(keys) // 2 and info["weight_min"] < info["weight_max"]
+    ex = out.meta["exact_frames"]
+    np.testing.assert_array_equal(out.transl[ex], m.transl[ex])
