@@ -105,6 +105,7 @@ def test_refine_command_cleans_a_jittered_motion_in_a_scene(tmp_path, capsys):
     res = load_motion(out["output"])
     assert out["output"].endswith("noisy_refined.npz") and len(res) == 90 and out["keys"] == 7
     assert res.meta["foot_lock"]["exact_frames_held"] is False     # noisy keys: no frame held exact
+    assert out["key_validation"] is False and "key_validation" not in res.meta   # off for captured keys
     from scenemi.core.metrics import jerk
 
     assert jerk(res.joints, 30) < 0.5 * jerk(noisy.joints, 30)

@@ -120,7 +120,7 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     before that clean-up and lifted out of it after (:mod:`scenemi.model.floor`). Frames outside
     the first and last key are not ``valid``.
     ``kwargs`` go to :func:`scenemi.inbetween` (``foot_lock`` a config or False; ``floor_contact``
-    True, a config, or False, the default)."""
+    True, a config, or False, the default; ``key_validation`` False by default here)."""
     from scenemi.model.floor import DEFAULT as FLOOR_DEFAULT
     from scenemi.model.floor import FloorContactConfig, floor_contact_motion, ground_motion
     from scenemi.model.footlock import DEFAULT as LOCK_DEFAULT
@@ -129,6 +129,9 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
 
     lock = _config(kwargs.pop("foot_lock", True), FootLockConfig, LOCK_DEFAULT)
     floor = _config(kwargs.pop("floor_contact", False), FloorContactConfig, FLOOR_DEFAULT)
+    # off for captured keys unless asked: blending towards their interpolation brings back their
+    # gliding feet (docs/evaluation.md)
+    kwargs.setdefault("key_validation", False)
     out = inbetween(keys, key_frames, scene=scene, foot_lock=False, floor_contact=False, **kwargs)
     k = np.asarray(key_frames)
     out.valid = np.zeros(len(out), bool)
