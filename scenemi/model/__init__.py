@@ -1,2 +1,3 @@
 """The SceneMI network and its use: the denoiser (``nn``), the diffusion schedule, training, the
-sampler (``inbetween``) with its post-processes (``seams``, ``footlock``), checkpoints and the model CLI."""
+sampler (``inbetween``) with its validation on held-out keys (``keyval``) and its post-processes (``seams``,
+``footlock``, ``floor``), checkpoints, checkpoint selection (``select``) and the model CLI."""
