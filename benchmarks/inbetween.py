@@ -355,6 +355,7 @@ def main() -> None:
         # z = 0, so the floor would flag most stance frames of the ground truth itself
         furniture = [sp.scene(lib, floor=False) for sp in specs]
 
+    kv = not args.no_key_validation   # the sampler's validation on held-out keys (scenemi.model.keyval)
     results: dict[str, dict[str, list[dict]]] = {}
     timings: dict[str, float] = {}
     jerk_near_keys: dict[str, dict[str, dict[str, float]]] = {}
@@ -369,7 +370,7 @@ def main() -> None:
         runs = {"ground_truth": gts, "interpolation": [interpolate(k, keys) for k in kins]}
         t0 = time.perf_counter()
         raw = run_scenemi(bundle, kins, keys, [None] * len(gts), args.steps, body, t_star=args.t_star,
-                          key_validation=not args.no_key_validation)
+                          key_validation=kv)
         timings[f"{name}/no_scene"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         runs["scenemi_no_scene"] = post_processed(raw)
@@ -378,13 +379,13 @@ def main() -> None:
         if rooms:
             t0 = time.perf_counter()
             raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body, t_star=args.t_star,
-                          key_validation=not args.no_key_validation)
+                          key_validation=kv)
             timings[f"{name}/scene"] = time.perf_counter() - t0
             runs["scenemi"], runs["scenemi_raw"] = post_processed(raw), raw
             if args.collision_guidance > 0:
                 t0 = time.perf_counter()
                 raw = run_scenemi(bundle, kins, keys, rooms, args.steps, body, t_star=args.t_star,
-                                  collision_guidance=args.collision_guidance, key_validation=not args.no_key_validation)
+                                  collision_guidance=args.collision_guidance, key_validation=kv)
                 timings[f"{name}/scene_collision_guidance"] = time.perf_counter() - t0
                 runs["scenemi_collision_guidance"] = post_processed(raw)
         if nfull:
@@ -393,7 +394,7 @@ def main() -> None:
             full = run_scenemi(bundle, [kins[i] for i in full_idx], keys,
                                [rooms[i] if rooms else None for i in full_idx], bundle.config.diffusion_steps, body,
                                seeds=full_idx, eta=args.full_eta, t_star=args.t_star,
-                               key_validation=not args.no_key_validation)
+                               key_validation=kv)
             timings[f"{name}/1000_steps"] = time.perf_counter() - t0
             runs["scenemi_1000_steps"] = post_processed(dict(zip(full_idx.tolist(), full)))
             runs[f"scenemi_{args.steps}_steps_same_windows"] = {i: runs[main_run][i] for i in full_idx.tolist()}
@@ -435,7 +436,7 @@ def main() -> None:
               "model": str(args.model or "shipped: " + Path(model).name), "split": args.split, "set": args.eval_set, "windows": len(windows),
               "steps": args.steps, "full_eta": args.full_eta,
               "t_star": default_t_star(bundle.config) if args.t_star is None else args.t_star,
-              "key_validation": not args.no_key_validation,
+              "key_validation": kv,
               "rooms": bool(rooms) and args.room_kind, "shortcut_grid_coverage": coverage, "constants": M.CONSTANTS,
               "seconds": round(time.perf_counter() - t_all, 1), "timings_s": {k: round(v, 1) for k, v in timings.items()},
               "label": args.label, "summary": summary, "checks": verdicts, "held_out_checks": verdicts_held_out, "jerk_by_key_distance": jerk_near_keys,

@@ -139,18 +139,14 @@ def stage_text(k: int, tcfg: dict, cfg, recs: list[dict], planned: int | None = 
 def best_weights(run: Path, ck: dict) -> tuple[dict, dict]:
     """``ck`` with the EMA weights and step of ``run/best.safetensors``, and the selection record
     (step, score, per-set scores) that chose them."""
-    from safetensors import safe_open
-
     path = run / "best.safetensors"
     if not path.exists():
         raise SystemExit(f"{path}: no best weights (the run was not trained with --select-on)")
-    with safe_open(str(path), "pt") as f:
-        meta = f.metadata()
-        state = {k[len("model."):]: f.get_tensor(k) for k in f.keys() if k.startswith("model.")}
-    chosen = json.loads(meta.get("select", "{}"))
-    if "step" not in chosen or int(meta["step"]) != int(chosen["step"]):
+    best = load_checkpoint(path)
+    chosen = best["extra"].get("select") or {}
+    if "step" not in chosen or best["step"] != int(chosen["step"]):
         raise SystemExit(f"{path}: its metadata does not say which held-out score chose it")
-    return {**ck, "ema": state, "model": None, "step": int(chosen["step"]), "step_end": int(ck["step"])}, chosen
+    return {**ck, "ema": best["model"], "model": None, "step": best["step"], "step_end": int(ck["step"])}, chosen
 
 
 def score_parts(chosen: dict) -> dict:

@@ -63,6 +63,7 @@ def test_run_keeps_its_best_weights_and_a_resumed_run_compares_against_them(tmp_
         assert sel == [(2, 0.9, True), (4, 0.7, True), (6, 0.8, False)]
         best = load_model(tmp_path / run / "best.safetensors")
         assert best.step == 4
+        assert load_checkpoint(tmp_path / run / "best.safetensors")["extra"]["select"] == {"step": 4, "score": 0.7}
         for k, v in best.net.state_dict().items():       # the EMA weights of step 4, not of the end
             torch.testing.assert_close(v, at4["ema"][k], rtol=0, atol=0)
     # scoring does not disturb training: both runs end on the same weights, and equal a run without it

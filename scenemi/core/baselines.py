@@ -21,7 +21,7 @@ from scenemi.errors import InputError
 from scenemi.core.motion import Motion, nearest_valid
 
 
-def _slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
+def slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Batched quaternion slerp, (..., 4) with weights (...,); takes the short way round."""
     dot = (q0 * q1).sum(-1)
     q1 = np.where(dot[..., None] < 0, -q1, q1)
@@ -46,7 +46,7 @@ def interpolate(motion: Motion, key_indices) -> Motion:
     lo = hi - 1
     w = ((t - keys[lo]) / (keys[hi] - keys[lo])).clip(0.0, 1.0)
     q = rot.matrix_to_quaternion(motion.local_rotmats[keys])  # (K, 22, 4)
-    qi = _slerp(q[lo], q[hi], np.broadcast_to(w[:, None], (T, q.shape[1])))
+    qi = slerp(q[lo], q[hi], np.broadcast_to(w[:, None], (T, q.shape[1])))
     tr = motion.transl[keys]
     transl = tr[lo] * (1 - w[:, None]) + tr[hi] * w[:, None]
     return Motion(rot.quaternion_to_matrix(qi), transl, motion.skeleton, motion.fps,

@@ -281,11 +281,14 @@ def _read_safetensors(path: Path) -> dict:
     if "stats.mean" not in tensors or "stats.std" not in tensors:
         raise InputError(path, "weights file has no normalisation statistics (stats.mean, stats.std)")
     model = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-    try:
-        history = json.loads(meta.get("history", "[]"))
-    except ValueError:
-        raise InputError(path, "weights metadata 'history' is not JSON") from None
-    return {"format": FORMAT, "model_config": mcfg, "train_config": tcfg, "extra": {"history": history},
+    extra = {"history": []}
+    for key in ("history", "select"):     # select: the held-out score that chose best.safetensors
+        if key in meta:
+            try:
+                extra[key] = json.loads(meta[key])
+            except ValueError:
+                raise InputError(path, f"weights metadata {key!r} is not JSON") from None
+    return {"format": FORMAT, "model_config": mcfg, "train_config": tcfg, "extra": extra,
             "stats": {"mean": tensors["stats.mean"], "std": tensors["stats.std"]},
             "model": model, "ema": None, "optimizer": None, "step": int(meta.get("step", 0))}
 

@@ -314,7 +314,7 @@ def add_sample_parser(subparsers) -> argparse.ArgumentParser:
                    help="no key-seam smoothing (the poses around each key as the network made them)")
     p.add_argument("--no-key-validation", action="store_true",
                    help="keep the network's output where held-out keys say interpolating them is closer "
-                        "(scenemi.model.keyval; halves the sampling time)")
+                        "(scenemi.model.keyval; sampling then takes 0.6-0.75x the time)")
     p.add_argument("--no-foot-lock", action="store_true", help="keep the raw samples: no foot-contact clean-up")
     _common_model_args(p)
     p.set_defaults(func=_sample)

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scenemi.core import rotations as rot
+from scenemi.core.baselines import slerp
 from scenemi.core.motion import Motion
 
 
@@ -85,9 +86,9 @@ def blend(interp: Motion, net: Motion, a: np.ndarray, keep=()) -> Motion:
     frames ``keep`` (keys met exactly) the network's pose is kept bit for bit: the interpolation
     meets them too, but through quaternions, to within 1e-15."""
     w = np.asarray(a, np.float64)[:, None]
-    rel = np.swapaxes(interp.local_rotmats, -1, -2) @ net.local_rotmats
-    aa = np.asarray(rot.matrix_to_axis_angle(rel)) * w[:, :, None]
-    R = interp.local_rotmats @ np.asarray(rot.axis_angle_to_matrix(aa))
+    q = slerp(rot.matrix_to_quaternion(interp.local_rotmats), rot.matrix_to_quaternion(net.local_rotmats),
+              np.broadcast_to(w, net.local_rotmats.shape[:2]))
+    R = np.asarray(rot.quaternion_to_matrix(q))
     tr = interp.transl + w * (net.transl - interp.transl)
     keep = np.asarray(keep, int)
     R[keep], tr[keep] = net.local_rotmats[keep], net.transl[keep]

@@ -658,7 +658,7 @@ def inbetween(keyframes, key_indices=None, scene=None, model=None, *, length: in
         key_validation: hold every other key out, in-between the rest too, and blend the result
             towards the keys' interpolation as far as the held-out keys say the network is worse
             (:mod:`scenemi.model.keyval`; True, a :class:`KeyValidationConfig`, or False: the
-            network's output as sampled, as the paper). Doubles the sampling work.
+            network's output as sampled, as the paper). Doubles the batch: 1.3-1.6x the time on a CPU.
     Returns:
         a :class:`Motion` of ``length`` frames, world frame; joints are FK of its rotations.
     """
