@@ -147,14 +147,17 @@ def run_workflow(clips: dict[str, Path], results: Path, cores: int,
     for name, target in want.items():
         if not (videos / name).is_symlink():
             (videos / name).symlink_to(target)
+    # the front end only (the workflow's default target is the whole pipeline, scene and refine too)
+    targets = [str(Layout(results).motion_raw(name)) for name in clips]
     cmd = [sys.executable, "-m", "snakemake", "-s", str(SNAKEFILE), "--cores", str(cores), "--keep-going",
-           "--directory", str(results), "--config", f"videos={videos}", f"results={results}"]
+           "--rerun-incomplete", "--directory", str(results), "--config", f"videos={videos}", f"results={results}"]
     if statures:
         import yaml
 
         extra = results / "known_stature.yaml"
         extra.write_text(yaml.safe_dump({"subject_height_m": statures}))
         cmd[cmd.index("--config"):cmd.index("--config")] = ["--configfile", str(extra)]
+    cmd += ["--", *targets]
     t = time.perf_counter()
     p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - t

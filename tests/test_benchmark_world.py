@@ -104,3 +104,23 @@ def test_known_statures_are_the_true_skeletons_heights(bench, tmp_path):
 
     got = bench.true_statures({clip: truth / "walk.mp4", "nomotion": truth / "x.mp4"}, truth)
     assert got == {clip: pytest.approx(load_motion(truth / f"{clip}.motion.npz").skeleton.height(), abs=1e-4)}
+
+
+def test_the_workflow_call_builds_the_front_end_only(bench, tmp_path, monkeypatch):
+    """The workflow's default target is the whole pipeline; the benchmark asks for the raw motion
+    of each clip (and so for frames -> raw_motion only)."""
+    calls = []
+
+    class Done:
+        returncode, stdout, stderr = 0, "", "done\n"
+
+    monkeypatch.setattr(bench.subprocess, "run", lambda cmd, **kw: calls.append(cmd) or Done())
+    video = tmp_path / "walk.mp4"
+    video.write_bytes(b"")
+    results = tmp_path / "results"
+    out = bench.run_workflow({"walk": video}, results, cores=2, statures={"walk": 1.6})
+    assert out["returncode"] == 0 and len(calls) == 1
+    cmd = calls[0]
+    targets = cmd[cmd.index("--") + 1:]
+    assert targets == [str(results / "walk" / "hmr" / "motion_raw.npz")]
+    assert "--rerun-incomplete" in cmd and "--configfile" in cmd
