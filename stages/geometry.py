@@ -3,7 +3,9 @@
 - Line segments (:func:`detect_segments`) and vanishing points: :func:`estimate_focal_from_vps`
   (Manhattan-world self-calibration: RANSAC over pairs of orthogonal vanishing directions, then
   a least-squares refinement of the focal length and the room's rotation) and
-  :func:`vertical_vanishing_direction` (the "up" direction of a calibrated image).
+  :func:`vertical_vanishing_direction` (the "up" direction of a calibrated image) and
+  :func:`up_from_lines` (that direction sharpened by the horizontal lines: floor tiles, planks,
+  table and wall edges, whose vanishing points all lie on the horizon).
 - The floor: :func:`select_contact_points` (feet that stand still), :func:`fit_floor` (a robust
   plane, with a degenerate-case fallback to an up hint), :func:`camera_height` and
   :func:`world_from_floor` (the world frame: z up, floor at z = 0).
@@ -57,6 +59,26 @@ VERTICAL_MIN_SEGMENTS = 8
 VERTICAL_MIN_SUPPORT = 0.3
 #: Segments for the vertical direction are at least this fraction of the image diagonal.
 VERTICAL_MIN_LENGTH_FRAC = 0.04
+#: Runner-up vertical directions (2 deg apart or more) with at least this share of the best
+#: one's support are kept as hypotheses, at most ``VERTICAL_MAX_HYPOTHESES``.
+VERTICAL_RUNNER_UP_SUPPORT = 0.5
+VERTICAL_MAX_HYPOTHESES = 5
+
+#: :func:`up_from_lines`: segments of at least this fraction of the image diagonal; horizontal
+#: candidate directions within ``LINES_HORIZONTAL_DEG`` of the plane orthogonal to the start;
+#: a horizontal family needs ``LINES_MIN_FAMILY`` segments; at most ``LINES_MAX_FAMILIES``.
+LINES_MIN_LENGTH_FRAC = 0.03
+LINES_HORIZONTAL_DEG = 10.0
+LINES_MIN_FAMILY = 6
+LINES_MAX_FAMILIES = 4
+#: The fit is kept when its standard error (least-squares Jacobian) is at most this (degrees)
+#: and it turns the start by at most ``LINES_MAX_TURN_DEG``.
+LINES_MAX_STD_DEG = 0.6
+LINES_MAX_TURN_DEG = 5.0
+#: ... and for a coarse start (``coarse=True``: the body's vertical), the window and the turn.
+LINES_COARSE_DEG = 25.0
+#: :func:`image_up`: standard deviation (degrees) of the prior on the camera's roll.
+IMAGE_UP_ROLL_PRIOR_DEG = 5.0
 
 #: Floor RANSAC: inlier distance (metres) and number of hypotheses.
 FLOOR_INLIER_M = 0.02
@@ -344,7 +366,8 @@ def vertical_vanishing_direction(image, K, mask=None, *, return_info: bool = Fal
     the inliers. Returns the unit vector (sign: up, i.e. ``d[1] < 0``), or None when fewer
     than ``VERTICAL_MIN_SEGMENTS`` segments (or less than ``VERTICAL_MIN_SUPPORT`` of the
     near-vertical length) agree; ``return_info=True`` returns
-    ``(d or None, info dict)``.
+    ``(d or None, info dict)``; the info's ``hypotheses`` are the best direction and its distinct
+    runners-up (``VERTICAL_RUNNER_UP_SUPPORT``), each refined, for :func:`image_up`.
     """
     K = np.asarray(K, dtype=np.float64)
     gray = _gray(image)
@@ -380,14 +403,39 @@ def vertical_vanishing_direction(image, K, mask=None, *, return_info: bool = Fal
     d = d[down_ok]
     sin_thr = math.sin(math.radians(VERTICAL_INLIER_DEG))
     score = ((np.abs(d @ normals.T) < sin_thr) * length).sum(1)
-    best = d[int(np.argmax(score))]
-    for _ in range(3):
-        inl = np.abs(normals @ best) < 2 * sin_thr
-        if inl.sum() < 2:
+
+    def refine(best):
+        for _ in range(3):
+            inl = np.abs(normals @ best) < 2 * sin_thr
+            if inl.sum() < 2:
+                break
+            A = normals[inl] * np.sqrt(length[inl])[:, None]
+            best = np.linalg.svd(A)[2][-1]
+            best = -best if best[1] > 0 else best
+        return best
+
+    # the runners-up too (distinct directions with at least half the best support): a leaning
+    # ladder or a tripod's legs can out-vote the room's verticals, which the horizontal lines
+    # then tell apart (:func:`image_up`)
+    order = np.argsort(-score, kind="stable")
+    hyps = []
+    for i in order:
+        if score[i] < VERTICAL_RUNNER_UP_SUPPORT * score[order[0]] or len(hyps) >= VERTICAL_MAX_HYPOTHESES:
             break
-        A = normals[inl] * np.sqrt(length[inl])[:, None]
-        best = np.linalg.svd(A)[2][-1]
-        best = -best if best[1] > 0 else best
+        if all(abs(d[i] @ h) < math.cos(math.radians(2.0)) for h in hyps):
+            hyps.append(d[i])
+    refined = []
+    for h in (refine(h) for h in hyps):      # runners-up that refine onto one another are one
+        if all(abs(h @ r) < math.cos(math.radians(0.5)) for r in refined):
+            refined.append(h)
+    hyps = refined
+    info["hypotheses"] = []
+    for h in hyps:
+        inl = np.abs(normals @ h) < sin_thr
+        sup = float(length[inl].sum() / length.sum())
+        if inl.sum() >= VERTICAL_MIN_SEGMENTS and sup >= VERTICAL_MIN_SUPPORT:
+            info["hypotheses"].append({"up": _unit(h).tolist(), "segments": int(inl.sum()), "support": sup})
+    best = hyps[0]
     inl = np.abs(normals @ best) < sin_thr
     info["n_inliers"] = int(inl.sum())
     info["support"] = float(length[inl].sum() / length.sum())
@@ -396,6 +444,185 @@ def vertical_vanishing_direction(image, K, mask=None, *, return_info: bool = Fal
                           "length) agree on a vertical direction")
         return done(None)
     return done(_unit(best))
+
+
+def _tangent_basis(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    a = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    e1 = _unit(np.cross(up, a))
+    return e1, np.cross(up, e1)
+
+
+def up_from_lines(image, K, up0, mask=None, *, coarse: bool = False, seed: int = 0, return_info: bool = False):
+    """The world's up direction in the camera frame from all of the image's straight lines.
+
+    A vertical vanishing direction alone (:func:`vertical_vanishing_direction`) rests on lines
+    that converge slowly: for a camera near level their vanishing point is far outside the
+    picture, and a fraction of a pixel of error in each segment turns it by about 1 deg (measured
+    on the rendered clips, docs/camera-world.md), which at a subject 6 m away moves the floor by
+    10 cm. Horizontal lines that recede (floor tiles and planks, table and wall edges) meet at
+    vanishing points on the horizon, often inside the picture, and every horizontal direction is
+    orthogonal to up. So:
+
+    1. segments (``LINES_MIN_LENGTH_FRAC`` of the diagonal, the person masked) back-project to
+       planes through the camera centre, normal ``m_i = K^T l_i``; a 3D direction d of segment i
+       satisfies ``m_i . d = 0``;
+    2. the vertical family: segments whose plane holds ``up0`` (within 1 deg); horizontal
+       families: RANSAC over pairs of segments (``d = m_i x m_j``), directions within
+       ``LINES_HORIZONTAL_DEG`` of the plane orthogonal to ``up0``, the longest-supported first,
+       at most ``LINES_MAX_FAMILIES`` of ``LINES_MIN_FAMILY`` segments or more;
+    3. least squares over up (2 angles) and each horizontal family's heading in the plane
+       orthogonal to it (the families need not be orthogonal to each other), residual
+       ``sqrt(length_i) m_i . d_family(i)``, with the segments re-assigned to their nearest
+       family at 2, 1 and 0.6 deg.
+
+    ``coarse=True`` is for a start that may be 20 deg off (the body's vertical, where no vertical
+    vanishing direction was found): the horizontal candidates may then be ``LINES_COARSE_DEG``
+    off the plane orthogonal to ``up0``, at least two horizontal families are needed, the start
+    is first replaced by the normal of the two strongest (the horizon), and the turn may be up
+    to ``LINES_COARSE_DEG``.
+
+    Returns the unit up (sign of ``up0``) or None: no horizontal family, fewer than two families
+    in all, a standard error above ``LINES_MAX_STD_DEG`` or a turn from ``up0`` above
+    ``LINES_MAX_TURN_DEG``. ``return_info=True`` returns ``(up or None, info)``. The standard
+    error takes the segments as independent, so it understates: on the rendered clips the error
+    was 1-3 times it.
+    """
+    from scipy.optimize import least_squares
+
+    K = np.asarray(K, dtype=np.float64)
+    up0 = _unit(np.asarray(up0, dtype=np.float64))
+    gray = _gray(image)
+    seg = detect_segments(gray, mask=mask, min_length=LINES_MIN_LENGTH_FRAC * math.hypot(*gray.shape))
+    info = {"n_segments": int(len(seg)), "families": [], "std_deg": None, "turn_deg": None, "reason": None}
+
+    def done(u, reason=None):
+        info["reason"] = reason
+        return (u, info) if return_info else u
+
+    n = len(seg)
+    if n < 2 * LINES_MIN_FAMILY:
+        return done(None, f"too few line segments ({n})")
+    length = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
+    normals = _unit(_homog_lines(seg[:, :2], seg[:, 2:]) @ K)
+    # 2. families
+    rng = np.random.default_rng(seed)
+    pairs = rng.integers(0, n, size=(3000, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    cand = np.cross(normals[pairs[:, 0]], normals[pairs[:, 1]])
+    cand = cand[np.linalg.norm(cand, axis=1) > 1e-9]
+    cand = _unit(cand)
+    window = LINES_COARSE_DEG if coarse else LINES_HORIZONTAL_DEG
+    cand = cand[np.abs(cand @ up0) < math.sin(math.radians(window))]
+    s1 = math.sin(math.radians(1.0))
+    taken = np.zeros(n, bool) if coarse else np.abs(normals @ up0) < s1     # the vertical family
+    found = []
+    while len(cand) and len(found) < LINES_MAX_FAMILIES:
+        support = ((np.abs(cand @ normals.T) < s1) & ~taken) @ length
+        i = int(np.argmax(support))
+        inl = (np.abs(normals @ cand[i]) < s1) & ~taken
+        if inl.sum() < LINES_MIN_FAMILY:
+            break
+        found.append(cand[i])
+        taken |= inl
+        cand = cand[np.abs(cand @ cand[i]) < math.cos(math.radians(8.0))]
+    if not found or (coarse and len(found) < 2):
+        return done(None, "no family of horizontal lines" if not found else "one family of horizontal lines only")
+    start = up0
+    if coarse:   # the horizon of the two strongest families
+        start = _unit(np.cross(found[0], found[1]))
+        start = start if start @ up0 > 0 else -start
+    e1, e2 = _tangent_basis(start)
+    headings = [math.atan2(d @ e2, d @ e1) for d in found]
+
+    # 3. least squares: p = (rotation of up0 about e1, about e2, headings...)
+    def directions(p):
+        R = _rotvec_to_matrix(p[0] * e1 + p[1] * e2)
+        a, b = R @ e1, R @ e2
+        return np.stack([R @ start] + [math.cos(t) * a + math.sin(t) * b for t in p[2:]])
+
+    p = np.r_[0.0, 0.0, headings]
+    sol = None
+    for thr in (2.0, 1.0, 0.6):
+        D = directions(p)
+        r = np.abs(normals @ D.T)
+        fam = np.argmin(r, axis=1)
+        inl = r[np.arange(n), fam] < math.sin(math.radians(thr))
+        w, m, f = np.sqrt(length[inl]), normals[inl], fam[inl]
+        if len(np.unique(f)) < 2 or (f > 0).sum() < LINES_MIN_FAMILY or len(f) <= len(p):
+            return done(None, "fewer than two families of lines agree")
+        sol = least_squares(lambda q: w * np.einsum("ij,ij->i", m, directions(q)[f]), p)
+        p = sol.x
+    up = directions(p)[0]
+    dof = max(1, len(sol.fun) - len(p))
+    cov = np.linalg.pinv(sol.jac.T @ sol.jac) * float(sol.fun @ sol.fun) / dof
+    info["std_deg"] = math.degrees(math.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)))
+    info["turn_deg"] = angle_deg(up, up0)
+    counts = np.bincount(f, minlength=len(p) - 1)
+    lengths = np.bincount(f, weights=w ** 2, minlength=len(p) - 1)
+    info["families"] = [{"kind": "vertical" if k == 0 else "horizontal", "segments": int(c), "length_px": float(l)}
+                        for k, (c, l) in enumerate(zip(counts, lengths))]
+    if info["std_deg"] > LINES_MAX_STD_DEG:
+        return done(None, f"standard error {info['std_deg']:.2f} deg (more than {LINES_MAX_STD_DEG})")
+    max_turn = LINES_COARSE_DEG if coarse else LINES_MAX_TURN_DEG
+    if info["turn_deg"] > max_turn:
+        return done(None, f"{info['turn_deg']:.1f} deg from the start (more than {max_turn:.0f})")
+    return done(_unit(up))
+
+
+def camera_roll_deg(up) -> float:
+    """The camera's roll (degrees) for an up direction in the camera frame: the angle of up's image
+    projection from the camera's -y, positive when up leans to +x."""
+    up = np.asarray(up, dtype=np.float64)
+    return float(np.degrees(np.arctan2(up[0], -up[1])))
+
+
+def image_up(image, K, mask=None, *, body_up=None, seed: int = 0) -> tuple[np.ndarray | None, dict]:
+    """The world's up direction in the camera frame from one image, and where it came from.
+
+    1. The vertical vanishing direction and its runners-up (:func:`vertical_vanishing_direction`);
+    2. each sharpened by the horizontal lines (:func:`up_from_lines`). The room's verticals are
+       orthogonal to its floor and its horizontal edges; a leaning ladder or a tripod's legs are
+       not. The winner has the most supporting line length times a prior on the camera's roll
+       (Gaussian, ``IMAGE_UP_ROLL_PRIOR_DEG``: people hold and set cameras near level). On the
+       studio clip the ladder's rails out-voted the walls' edges and gave 6 deg of roll and 19
+       deg of pitch to a camera that is near level; its lines alone separate the hypotheses by
+       3-10% only, the prior by a factor of 2;
+    3. no hypothesis sharpened: the best vertical vanishing direction, as it is;
+    4. no vertical vanishing direction: :func:`up_from_lines` from ``body_up`` (coarse), if given.
+
+    Returns ``(up or None, info)``; ``info["source"]`` is ``"scene_lines"``, ``"vertical_vp"`` or
+    None; ``info["vertical_vp"]`` the best vertical vanishing direction (or None),
+    ``info["candidates"]`` one record per hypothesis tried.
+    """
+    vp, vinfo = vertical_vanishing_direction(image, K, mask=mask, return_info=True, seed=seed)
+    info = {"source": None, "vertical_vp": None if vp is None else vp.tolist(), "vertical": vinfo,
+            "candidates": [], "lines": None}
+    best, best_score = None, -1.0
+    starts = [np.asarray(h["up"]) for h in vinfo.get("hypotheses", [])]   # a runner-up may pass where the best did not
+    for start in starts:
+        u, linfo = up_from_lines(image, K, start, mask=mask, seed=seed, return_info=True)
+        total = sum(f["length_px"] for f in linfo["families"]) if u is not None else 0.0
+        roll = camera_roll_deg(u) if u is not None else None
+        score = total * math.exp(-0.5 * (roll / IMAGE_UP_ROLL_PRIOR_DEG) ** 2) if u is not None else 0.0
+        info["candidates"].append({"start": start.tolist(), "up": None if u is None else u.tolist(),
+                                   "support_px": total, "roll_deg": roll, "score": score, "reason": linfo["reason"]})
+        if u is not None and score > best_score:
+            best, best_score, info["lines"] = u, score, linfo
+    if best is not None:
+        info["source"] = "scene_lines"
+        return best, info
+    if vp is not None:
+        info["source"] = "vertical_vp"
+        return vp, info
+    if body_up is not None:
+        u, linfo = up_from_lines(image, K, body_up, mask=mask, coarse=True, seed=seed, return_info=True)
+        info["candidates"].append({"start": np.asarray(body_up).tolist(), "up": None if u is None else u.tolist(),
+                                   "support_px": sum(f["length_px"] for f in linfo["families"]) if u is not None else 0.0,
+                                   "reason": linfo["reason"], "coarse": True})
+        if u is not None:
+            info["source"], info["lines"] = "scene_lines", linfo
+            return u, info
+    return None, info
 
 
 # ----------------------------------------------------------------------------------------

@@ -227,6 +227,97 @@ def test_vertical_vanishing_direction_is_the_world_up():
     assert geo.vertical_vanishing_direction(np.full((H, W), 100, np.uint8), K_TRUE) is None
 
 
+def render_lines(lines, R, K=K_TRUE, C=CAM_C, size=(W, H), seed=0) -> np.ndarray:
+    """World line segments drawn anti-aliased on a noisy grey image (segments behind the camera dropped)."""
+    rng = np.random.default_rng(seed)
+    img = np.full((size[1], size[0]), 90, np.uint8)
+    for a, b in lines:
+        pa, pb = R @ (a - C), R @ (b - C)
+        if pa[2] < 0.05 or pb[2] < 0.05:
+            continue
+        ua, ub = K @ pa, K @ pb
+        ua, ub = ua[:2] / ua[2], ub[:2] / ub[2]
+        cv2.line(img, tuple(np.round(ua * 16).astype(int)), tuple(np.round(ub * 16).astype(int)),
+                 int(rng.integers(190, 240)), 2, cv2.LINE_AA, shift=4)
+    return np.clip(img + rng.normal(0, 4, img.shape), 0, 255).astype(np.uint8)
+
+
+def tiles_and_posts(seed=0, posts=12):
+    """A tiled floor (0.5 m) and a few short posts (0.55 m): too short for a vertical vanishing point."""
+    rng = np.random.default_rng(seed)
+    L = [((x, -1.5, 0), (x, 6, 0)) for x in np.arange(-3, 3.01, 0.5)]
+    L += [((-3, y, 0), (3, y, 0)) for y in np.arange(-1.5, 6.01, 0.5)]
+    for _ in range(posts):
+        x, y = rng.uniform(-2.5, 2.5), rng.uniform(1, 5)
+        L.append(((x, y, 0.05), (x, y, 0.6)))
+    return np.asarray(L, dtype=np.float64)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_up_from_lines_finds_the_horizon_of_a_tiled_floor_from_a_coarse_start(seed):
+    R = world_to_cam(20 + 5 * seed, 12 + 2 * seed, -2 + seed)
+    up = R @ np.array([0, 0, 1.0])
+    img = render_lines(tiles_and_posts(seed), R, seed=seed)
+    assert geo.vertical_vanishing_direction(img, K_TRUE) is None     # the posts are too short
+    axis = _unit(np.cross(up, [1.0, 0, 0]))
+    start = cv2.Rodrigues(axis * math.radians(12))[0] @ up           # a body's vertical, 12 deg off
+    u, info = geo.up_from_lines(img, K_TRUE, start, coarse=True, return_info=True)
+    assert u is not None, info["reason"]
+    assert geo.angle_deg(u, up) < 0.3
+    assert sum(f["kind"] == "horizontal" for f in info["families"]) >= 2
+    # from a fine start the 12 deg are beyond the turn it may make
+    assert geo.up_from_lines(img, K_TRUE, start) is None
+
+
+def test_up_from_lines_sharpens_the_vertical_and_needs_horizontal_lines():
+    up = CAM_R @ np.array([0, 0, 1.0])
+    img = render_room()
+    v = geo.vertical_vanishing_direction(img, K_TRUE)
+    u, info = geo.up_from_lines(img, K_TRUE, v, return_info=True)
+    assert geo.angle_deg(u, up) < 0.3 and u @ v > 0 and info["std_deg"] < geo.LINES_MAX_STD_DEG
+    posts = [((x, y, 0.0), (x, y, 2.5)) for x in np.arange(-2, 2.01, 0.5) for y in (3.0, 4.0)]
+    only_vertical = render_lines(np.asarray(posts, dtype=np.float64), CAM_R)
+    u, info = geo.up_from_lines(only_vertical, K_TRUE, up, return_info=True)
+    assert u is None and "horizontal" in info["reason"]
+
+
+def tiles_walls_and_a_ladder(lean_deg=15.0):
+    """A tiled floor, four short verticals on the back wall and a ladder's six long rails leaning
+    ``lean_deg`` sideways: more vertical-ish length than the room's verticals."""
+    L = [((x, -1.5, 0), (x, 6, 0)) for x in np.arange(-3, 3.01, 0.5)]
+    L += [((-3, y, 0), (3, y, 0)) for y in np.arange(-1.5, 6.01, 0.5)]
+    L += [((x, 6.0, 0.0), (x, 6.0, 1.2)) for x in (-2.5, -1.0, 1.0, 2.5)]
+    d = np.array([math.sin(math.radians(lean_deg)), 0, math.cos(math.radians(lean_deg))])
+    for k in range(6):
+        a = np.array([1.5 + 0.15 * k, 4.0 + 0.1 * k, 0.0])
+        L.append((a, a + 2.8 * d))
+    return np.asarray(L, dtype=np.float64)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_image_up_tells_the_room_from_a_leaning_ladder(seed):
+    R = world_to_cam(20, 10 + 2 * seed, 0.5 * seed)
+    up = R @ np.array([0, 0, 1.0])
+    img = render_lines(tiles_walls_and_a_ladder(), R, seed=seed)
+    v = geo.vertical_vanishing_direction(img, K_TRUE)
+    assert v is not None and geo.angle_deg(v, up) > 15          # the rails out-vote the walls
+    u, info = geo.image_up(img, K_TRUE)
+    assert info["source"] == "scene_lines" and geo.angle_deg(u, up) < 0.5
+    assert len(info["candidates"]) >= 2 and info["vertical_vp"] is not None
+
+
+def test_image_up_without_lines_is_none_and_says_why():
+    flat = np.full((H, W), 100, np.uint8)
+    u, info = geo.image_up(flat, K_TRUE, body_up=CAM_R @ np.array([0, 0, 1.0]))
+    assert u is None and info["source"] is None
+    assert "segments" in info["candidates"][0]["reason"]        # the coarse try from the body
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.linalg.norm(v)
+
+
 def test_intrinsics_from_vanishing_points_and_fov_fallback(tmp_path):
     vj = write_frames(tmp_path / "room" / "frames", [render_room(seed=i) for i in range(3)])
     out = tmp_path / "room" / "camera" / "intrinsics.json"
@@ -497,7 +588,10 @@ def test_run_writes_the_camera_record_and_plot(tmp_path, standing):
     # standing: two feet; walking: an arc of 2 m (second principal spread 0.16 m), too narrow to
     # turn the plane by: either way the vanishing direction gives the normal, the feet its offset
     assert disk["floor"]["normal_from"] == "up_hint" and disk["floor"]["degenerate"] is not None
-    assert disk["gravity"]["upright"]["reference"] == "vertical_vp"
+    # the room's tiles and panel lines sharpen the vertical vanishing direction
+    assert disk["gravity"]["upright"]["reference"] == "scene_lines"
+    assert geo.angle_deg(disk["gravity"]["lines_up_cam"], up_true) < 0.5
+    assert {f["kind"] for f in disk["gravity"]["lines"]["families"]} == {"vertical", "horizontal"}
     assert disk["gravity"]["vp_check_deg"] is not None and disk["gravity"]["vp_check_deg"] < 3.0
     img = cv2.imread(str(png))
     assert img is not None and img.shape[0] > 200 and img.std() > 5

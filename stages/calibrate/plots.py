@@ -9,10 +9,44 @@ from scenemi.core.metrics import smooth_path
 from .. import geometry as geo
 
 
+def world_over_frame(image, K: np.ndarray, cam2world: np.ndarray, centre_xy, step: float = 0.5) -> np.ndarray:
+    """``image`` (gray or BGR) with the world drawn over it from ``cam2world``: the floor z = 0 as
+    a grid of ``step`` metres around ``centre_xy`` (x +-3 m, y -2 .. +6 m from it) and upright
+    2 m poles 1.5 m to either side of it and 3 m behind those. A world that is tilted shows: its poles lean against the
+    room's verticals and its floor climbs the wall. Returns an RGB array."""
+    import cv2
+
+    im = cv2.cvtColor(image, cv2.COLOR_GRAY2RGB) if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    w2c = np.linalg.inv(np.asarray(cam2world, dtype=np.float64))
+    K = np.asarray(K, dtype=np.float64)
+    lw = max(1, round(im.shape[1] / 640))
+
+    def draw(X, colour, width):
+        Xc = X @ w2c[:3, :3].T + w2c[:3, 3]
+        ok = Xc[:, 2] > 0.2                     # in front of the camera only
+        if ok.sum() < 2:
+            return
+        uv = Xc[ok] @ K.T
+        uv = uv[:, :2] / uv[:, 2:3]
+        cv2.polylines(im, [np.round(uv * 16).astype(np.int32)], False, colour, width, cv2.LINE_AA, shift=4)
+
+    cx, cy = float(centre_xy[0]), float(centre_xy[1])
+    xs, ys = np.arange(cx - 3, cx + 3 + 1e-9, step), np.arange(cy - 2, cy + 6 + 1e-9, step)
+    t = np.linspace(0, 1, 100)[:, None]
+    for x in xs:
+        draw(np.hstack([np.full_like(t, x), ys[0] + t * (ys[-1] - ys[0]), 0 * t]), (60, 220, 60), lw)
+    for y in ys:
+        draw(np.hstack([xs[0] + t * (xs[-1] - xs[0]), np.full_like(t, y), 0 * t]), (60, 220, 60), lw)
+    for x, y in ((cx - 1.5, cy), (cx + 1.5, cy), (cx - 1.5, cy + 3), (cx + 1.5, cy + 3)):
+        draw(np.array([[x, y, 0.0], [x, y, 2.0]]), (230, 40, 230), 3 * lw)
+    return im
+
+
 def plot_floor(path, contacts: dict, floor: dict, cam2world0: np.ndarray, trajectory=None,
-               title_extra: str = "") -> None:
+               title_extra: str = "", frame=None) -> None:
     """Top view of the contacts in floor coordinates (inliers / outliers), a side view
-    (camera, floor, contacts) and the residual histogram."""
+    (camera, floor, contacts), the residual histogram and, with ``frame`` = (image, K,
+    cam2world of that image), the world drawn over it (:func:`world_over_frame`)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -23,7 +57,7 @@ def plot_floor(path, contacts: dict, floor: dict, cam2world0: np.ndarray, trajec
     inl = np.asarray(floor["inliers"], bool)
     res = np.asarray(floor["residuals"], dtype=np.float64)
     h = float(M[2, 3])
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.8))
+    fig, ax = plt.subplots(1, 4 if frame is not None else 3, figsize=(21 if frame is not None else 15, 4.8))
     a = ax[0]
     a.scatter(Xw[inl, 0], Xw[inl, 1], s=10, c="tab:green", label=f"inliers ({inl.sum()})")
     a.scatter(Xw[~inl, 0], Xw[~inl, 1], s=14, c="tab:red", marker="x", label=f"outliers ({(~inl).sum()})")
@@ -64,6 +98,12 @@ def plot_floor(path, contacts: dict, floor: dict, cam2world0: np.ndarray, trajec
     c.set_xlabel("signed distance to the plane (cm)")
     c.set_ylabel("contacts")
     c.set_title(f"residuals (inlier band +-{100 * geo.FLOOR_INLIER_M:.0f} cm)")
+    if frame is not None:
+        image, K, c2w = frame
+        centre = np.median(Xw[inl] if inl.any() else Xw, axis=0) if len(Xw) else np.zeros(3)
+        ax[3].imshow(world_over_frame(image, K, c2w, centre[:2]))
+        ax[3].set_title("world over the frame: grid 0.5 m, poles 2 m")
+        ax[3].axis("off")
     fig.suptitle(f"floor fit: camera height {h:.3f} m, rms {100 * floor['rms']:.1f} cm, "
                  f"{floor['n_inliers']}/{floor['n_points']} inliers, normal from {floor['normal_from']}"
                  + (f" ({floor['degenerate']})" if floor.get("degenerate") else "")

@@ -240,14 +240,29 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
 
     P, groups, heights = foot_points(lm)
 
-    # --- vertical vanishing direction of the median frame (up hint and cross-check) -------
-    vp_dir, mid = None, None
+    # --- the image's up direction, median frame (up hint and cross-check) ------------------
+    # vertical vanishing directions sharpened by the horizontal lines (stages.geometry.image_up);
+    # with none, a static camera starts from the body's vertical
+    vp_dir, mid, up_info, up_from_image, img, m = None, None, None, "vertical_vp", None, None
     if frame_paths:
         mid = min((len(frame_paths) - 1) // 2, T - 1)
         img = cv2.imread(os.fspath(frame_paths[mid]), cv2.IMREAD_GRAYSCALE)
         m = _load_gray(mask_paths[mid]) if mask_paths and mask_paths[mid] is not None else None
         if img is not None:
-            vp_dir = geo.vertical_vanishing_direction(img, K, mask=m)
+            body0 = body_up_hint(lm["joints_cam"], valid) if static else None
+            vp_dir, up_info = geo.image_up(img, K, mask=m, body_up=body0)
+            if up_info["source"] == "scene_lines":
+                fam = up_info["lines"]["families"]
+                log.info("up from %d line segments (%s), %s", up_info["lines"]["n_segments"],
+                         ", ".join(f"{f['segments']} {f['kind']}" for f in fam),
+                         "from the body's vertical" if up_info["vertical_vp"] is None else
+                         "%.2f deg from the best vertical vanishing direction (%d hypotheses)"
+                         % (geo.angle_deg(vp_dir, up_info["vertical_vp"]), len(up_info["candidates"])))
+                up_from_image = "scene_lines"
+            elif up_info["source"] == "vertical_vp":
+                log.info("up from the vertical vanishing direction; the horizontal lines do not sharpen it: %s",
+                         "; ".join(c["reason"] or "" for c in up_info["candidates"]))
+    vertical_vp = None if up_info is None or up_info["vertical_vp"] is None else np.asarray(up_info["vertical_vp"])
 
     # --- the camera-motion model: cam0_from_cam, metric, every frame ----------------------
     if static:
@@ -265,12 +280,13 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
     pts_frame = _apply(cam0_from_cam, P)
     joints_frame = _apply(cam0_from_cam, lm["joints_cam"])
     vp_frame = None if vp_dir is None else cam0_from_cam[mid, :3, :3] @ vp_dir
+    vertical_frame = None if vertical_vp is None else cam0_from_cam[mid, :3, :3] @ vertical_vp
     body_frame = body_up_hint(joints_frame, valid)
 
     # --- contacts, an upright floor, the world -------------------------------------------
     contacts, contact_method = choose_contacts(pts_frame, valid, fps, groups, heights, body_frame, times, log)
     scene_up = None if cm.get("floor_normal_cam0") is None else np.asarray(cm["floor_normal_cam0"])
-    floor, upright = upright_floor(contacts["points"], body_frame, vp_frame, scene_up, log)
+    floor, upright = upright_floor(contacts["points"], body_frame, vp_frame, scene_up, log, vp_from=up_from_image)
     up_from = upright["reference"]
     n, d = floor["normal"], floor["d"]
     if floor["degenerate"]:
@@ -289,8 +305,8 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
 
     # --- gravity cross-check and the world's sanity ----------------------------------------
     vp_check = None
-    if vp_frame is not None:
-        vp_check = min(geo.angle_deg(n, vp_frame), geo.angle_deg(n, -vp_frame))
+    if vertical_frame is not None:
+        vp_check = min(geo.angle_deg(n, vertical_frame), geo.angle_deg(n, -vertical_frame))
         if vp_check > VP_CHECK_WARN_DEG:
             log.warning("the floor normal is %.1f deg from the vertical vanishing direction (more than %.0f)",
                         vp_check, VP_CHECK_WARN_DEG)
@@ -330,10 +346,13 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
         "gravity": {
             "up_cam": n.tolist(),
             "vp_check_deg": vp_check,
-            "vertical_vp_cam": None if vp_frame is None else vp_frame.tolist(),
+            "vertical_vp_cam": None if vertical_frame is None else vertical_frame.tolist(),
+            "lines_up_cam": None if up_from_image != "scene_lines" else vp_frame.tolist(),
+            "lines": None if up_info is None else up_info["lines"],
+            "up_candidates": None if up_info is None else up_info["candidates"],
             "body_up_cam": None if body_frame is None else body_frame.tolist(),
             "body_up_deg": body_deg,
-            "up_hint_from": up_from if floor["normal_from"] in ("up_hint", "body", "vertical_vp") else None,
+            "up_hint_from": up_from if floor["normal_from"] in ("up_hint", "body", "vertical_vp", "scene_lines") else None,
             "upright": upright,
         },
         "method": {"intrinsics": intr.get("method"), "motion": model, "floor": "foot_contacts"},
@@ -358,8 +377,11 @@ def run(video_json, segment_dir, landmarks_npz, intrinsics_json, out_json, plot_
         record["sfm_points"] = SFM_POINTS_FILE
     write_json(out_json, record)
     extra = {"static": "static camera", "sfm": "moving camera (SfM)", "rotation": "rotating camera"}[model]
+    shown = None
+    if img is not None:     # the frame the up direction came from, with the world over it
+        shown = (img, K, cam2world if model == "static" else cam2world[mid])
     plot_floor(plot_png, contacts, floor, cam2world if model == "static" else cam2world[0],
-               None if model == "static" else cam2world, title_extra=extra)
+               None if model == "static" else cam2world, title_extra=extra, frame=shown)
     if motion_png is not None:
         legs = body_speed(joints_w, valid, np.array([0.0, 0.0, 1.0]), fps)["per_frame"]
         plot_camera_motion(motion_png, cam2world, joints_w[:, JOINT_INDEX["pelvis"]], valid, fps, model,

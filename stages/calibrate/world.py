@@ -198,13 +198,14 @@ def choose_contacts(P, valid, fps, groups, heights, up, times=None, log=None) ->
 
 
 def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndarray | None,
-                  scene_up: np.ndarray | None = None, log=None) -> tuple[dict, dict]:
+                  scene_up: np.ndarray | None = None, log=None, vp_from: str = "vertical_vp") -> tuple[dict, dict]:
     """The floor through the contacts, upright: up is the side of the floor where the head is.
 
     The reference vertical, sharpest first: ``scene_up`` (the floor of a structure-from-motion
-    cloud: thousands of points), the vertical vanishing direction (when it is within
-    ``VP_BODY_MAX_DEG`` of the body's vertical: a vanishing direction far from it is some other
-    direction), the body's mean vertical (a prior: a lean or a depth-ambiguous torso tilts it).
+    cloud: thousands of points), the image's vertical ``vp_up`` (``vp_from`` names it: the vertical
+    vanishing direction, or that sharpened by the horizontal lines,
+    :func:`stages.geometry.up_from_lines`; used when it is within ``VP_BODY_MAX_DEG`` of the
+    body's vertical: a vanishing direction far from it is some other direction), the body's mean vertical (a prior: a lean or a depth-ambiguous torso tilts it).
     The plane fitted to the contacts is kept only when they span an area (second principal
     spread >= ``FLOOR_AREA_MIN_SPREAD_M``: a walk along a line leaves the plane free to turn
     about it) and its normal is within ``UPRIGHT_MAX_DEG`` of the reference and of the body;
@@ -219,7 +220,7 @@ def upright_floor(points: np.ndarray, body_up: np.ndarray | None, vp_up: np.ndar
 
     ref, ref_from = body_up, "body"
     if vp_up is not None and (body_up is None or geo.angle_deg(signed(vp_up), body_up) <= VP_BODY_MAX_DEG):
-        ref, ref_from = signed(vp_up), "vertical_vp"
+        ref, ref_from = signed(vp_up), vp_from
     if scene_up is not None:
         ref, ref_from = signed(scene_up), "sfm_floor"
     sharp = ref_from != "body"
