@@ -165,7 +165,7 @@ def main(argv=None) -> int:
     run = None
     if not args.skip_run:
         t = time.perf_counter()
-        run = world.run_workflow(clips, args.results, args.cores)
+        run = world.run_workflow(clips, args.results, args.cores, front_end_only=False)
         print(f"workflow: {len(clips)} clips in {time.perf_counter() - t:.0f} s ({run['last_line']})", flush=True)
     rows = []
     for clip in clips:

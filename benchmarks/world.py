@@ -134,10 +134,12 @@ def true_statures(clips: dict[str, Path], truth: Path) -> dict[str, float]:
 
 
 def run_workflow(clips: dict[str, Path], results: Path, cores: int,
-                 statures: dict[str, float] | None = None) -> dict:
+                 statures: dict[str, float] | None = None, front_end_only: bool = True) -> dict:
     """One Snakemake call over all clips (--keep-going); a folder of links to the clips is the
     workflow's videos folder. Its output goes to <results>/world_benchmark.snakemake.log.
-    ``statures``: the workflow's ``subject_height_m`` (written to <results>/known_stature.yaml)."""
+    ``statures``: the workflow's ``subject_height_m`` (written to <results>/known_stature.yaml).
+    ``front_end_only``: build each clip's raw motion only (frames -> raw_motion); False builds the
+    workflow's default target, the whole pipeline (benchmarks/end_to_end.py)."""
     videos = results / "_videos"                  # not a valid video name: never a clip's folder
     videos.mkdir(parents=True, exist_ok=True)
     want = {f"{name}{src.suffix.lower()}": os.path.relpath(src.resolve(), videos) for name, src in clips.items()}
@@ -148,7 +150,7 @@ def run_workflow(clips: dict[str, Path], results: Path, cores: int,
         if not (videos / name).is_symlink():
             (videos / name).symlink_to(target)
     # the front end only (the workflow's default target is the whole pipeline, scene and refine too)
-    targets = [str(Layout(results).motion_raw(name)) for name in clips]
+    targets = [str(Layout(results).motion_raw(name)) for name in clips] if front_end_only else []
     cmd = [sys.executable, "-m", "snakemake", "-s", str(SNAKEFILE), "--cores", str(cores), "--keep-going",
            "--rerun-incomplete", "--directory", str(results), "--config", f"videos={videos}", f"results={results}"]
     if statures:
@@ -157,7 +159,8 @@ def run_workflow(clips: dict[str, Path], results: Path, cores: int,
         extra = results / "known_stature.yaml"
         extra.write_text(yaml.safe_dump({"subject_height_m": statures}))
         cmd[cmd.index("--config"):cmd.index("--config")] = ["--configfile", str(extra)]
-    cmd += ["--", *targets]
+    if targets:
+        cmd += ["--", *targets]
     t = time.perf_counter()
     p = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     wall = time.perf_counter() - t

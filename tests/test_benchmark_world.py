@@ -124,3 +124,6 @@ def test_the_workflow_call_builds_the_front_end_only(bench, tmp_path, monkeypatc
     targets = cmd[cmd.index("--") + 1:]
     assert targets == [str(results / "walk" / "hmr" / "motion_raw.npz")]
     assert "--rerun-incomplete" in cmd and "--configfile" in cmd
+    # the end-to-end benchmark builds the whole pipeline through the same call
+    bench.run_workflow({"walk": video}, results, cores=2, front_end_only=False)
+    assert "--" not in calls[1] and str(results / "walk" / "hmr" / "motion_raw.npz") not in calls[1]
