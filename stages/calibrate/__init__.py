@@ -24,7 +24,8 @@ the camera-motion model that stands (``static``; ``sfm``: pycolmap structure fro
 masked out, intrinsics fixed, at the metric scale given by the person and checked against the
 person's own speed; ``rotation``: the rotation from background tracks; see :mod:`.stage`), the
 floor through the person's foot contacts made upright (:func:`.world.upright_floor`: the SfM
-floor, the vertical vanishing direction or the body's vertical as reference), the world frame
+floor, the image's up from its lines (:func:`stages.geometry.image_up`) or the body's vertical
+as reference), the world frame
 from it (z up, floor z = 0, origin under the first camera, y = its forward on the floor), and
 the world's checks (camera height, head above the toes).
 """

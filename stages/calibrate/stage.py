@@ -13,8 +13,8 @@ The camera-motion model degrades instead of failing (``camera.json`` ``method.mo
 
 Then the world: contacts (still feet, else the foot-height minima of each step, else the lowest
 foot of every frame), the floor through them, upright (:func:`.world.upright_floor`: up is the
-head's side; a normal more than 15 deg from the body's vertical or the vertical vanishing
-direction is replaced by it), z up, floor z = 0, origin under the first camera; camera height,
+head's side; a normal more than 15 deg from the body's vertical or the image's up, from its
+vertical and horizontal lines (:func:`stages.geometry.image_up`), is replaced by it), z up, floor z = 0, origin under the first camera; camera height,
 head height and head-above-toes checked and logged. With the ``sfm`` model the cloud goes beside
 ``camera.json`` as ``sfm_points.npz`` (world frame, metric; ``camera.json``'s ``sfm_points`` names
 it, null otherwise): the depth stage checks the objects' depth by it.
@@ -116,8 +116,8 @@ def camera_motion(frame_paths, mask_paths, K, W, H, lm, P, groups, heights, vali
     Returns ``(cam0_from_cam (T, 4, 4), info)``: metric poses of every camera in the first
     camera's frame, and ``{"model", "reason", "rotation", "sfm", "checks", "floor_normal_cam0"}``
     (the SfM cloud's floor normal in the first camera's frame, for the sfm model). ``vp_dir``:
-    the vertical vanishing direction of frame ``vp_frame`` (camera frame), the sharper vertical
-    to find the floor in the SfM cloud by.
+    the image's up direction of frame ``vp_frame`` (camera frame; :func:`stages.geometry.image_up`),
+    the sharper vertical to find the floor in the SfM cloud by.
     """
     T = lm["T"]
     J = lm["joints_cam"]
