@@ -446,13 +446,20 @@ def vertical_vanishing_direction(image, K, mask=None, *, return_info: bool = Fal
     return done(_unit(best))
 
 
+def line_segments(image, mask=None) -> np.ndarray:
+    """The segments :func:`up_from_lines` fits: at least ``LINES_MIN_LENGTH_FRAC`` of the diagonal."""
+    gray = _gray(image)
+    return detect_segments(gray, mask=mask, min_length=LINES_MIN_LENGTH_FRAC * math.hypot(*gray.shape))
+
+
 def _tangent_basis(up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = np.array([1.0, 0.0, 0.0]) if abs(up[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
     e1 = _unit(np.cross(up, a))
     return e1, np.cross(up, e1)
 
 
-def up_from_lines(image, K, up0, mask=None, *, coarse: bool = False, seed: int = 0, return_info: bool = False):
+def up_from_lines(image, K, up0, mask=None, *, coarse: bool = False, seed: int = 0, return_info: bool = False,
+                  segments: np.ndarray | None = None):
     """The world's up direction in the camera frame from all of the image's straight lines.
 
     A vertical vanishing direction alone (:func:`vertical_vanishing_direction`) rests on lines
@@ -485,14 +492,15 @@ def up_from_lines(image, K, up0, mask=None, *, coarse: bool = False, seed: int =
     in all, a standard error above ``LINES_MAX_STD_DEG`` or a turn from ``up0`` above
     ``LINES_MAX_TURN_DEG``. ``return_info=True`` returns ``(up or None, info)``. The standard
     error takes the segments as independent, so it understates: on the rendered clips the error
-    was 1-3 times it.
+    was 1-3 times it. ``segments``: the image's segments as :func:`detect_segments` gives them
+    at ``LINES_MIN_LENGTH_FRAC`` with ``mask`` (:func:`image_up` detects them once for all its
+    hypotheses); None detects them here.
     """
     from scipy.optimize import least_squares
 
     K = np.asarray(K, dtype=np.float64)
     up0 = _unit(np.asarray(up0, dtype=np.float64))
-    gray = _gray(image)
-    seg = detect_segments(gray, mask=mask, min_length=LINES_MIN_LENGTH_FRAC * math.hypot(*gray.shape))
+    seg = line_segments(image, mask) if segments is None else segments
     info = {"n_segments": int(len(seg)), "families": [], "std_deg": None, "turn_deg": None, "reason": None}
 
     def done(u, reason=None):
@@ -598,9 +606,10 @@ def image_up(image, K, mask=None, *, body_up=None, seed: int = 0) -> tuple[np.nd
     info = {"source": None, "vertical_vp": None if vp is None else vp.tolist(), "vertical": vinfo,
             "candidates": [], "lines": None}
     best, best_score = None, -1.0
+    seg = line_segments(image, mask)        # one detection for every hypothesis
     starts = [np.asarray(h["up"]) for h in vinfo.get("hypotheses", [])]   # a runner-up may pass where the best did not
     for start in starts:
-        u, linfo = up_from_lines(image, K, start, mask=mask, seed=seed, return_info=True)
+        u, linfo = up_from_lines(image, K, start, mask=mask, seed=seed, return_info=True, segments=seg)
         total = sum(f["length_px"] for f in linfo["families"]) if u is not None else 0.0
         roll = camera_roll_deg(u) if u is not None else None
         score = total * math.exp(-0.5 * (roll / IMAGE_UP_ROLL_PRIOR_DEG) ** 2) if u is not None else 0.0
@@ -615,7 +624,8 @@ def image_up(image, K, mask=None, *, body_up=None, seed: int = 0) -> tuple[np.nd
         info["source"] = "vertical_vp"
         return vp, info
     if body_up is not None:
-        u, linfo = up_from_lines(image, K, body_up, mask=mask, coarse=True, seed=seed, return_info=True)
+        u, linfo = up_from_lines(image, K, body_up, mask=mask, coarse=True, seed=seed, return_info=True,
+                                 segments=seg)
         info["candidates"].append({"start": np.asarray(body_up).tolist(), "up": None if u is None else u.tolist(),
                                    "support_px": sum(f["length_px"] for f in linfo["families"]) if u is not None else 0.0,
                                    "reason": linfo["reason"], "coarse": True})
