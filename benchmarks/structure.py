@@ -29,6 +29,7 @@ from scenemi.data import render  # noqa: E402
 from scenemi.data.rooms import FurnitureLibrary  # noqa: E402
 from stages.detect import regions as R  # noqa: E402
 from stages.detect import structure as S  # noqa: E402
+from stages.geometry import project_points  # noqa: E402
 
 W, H = 640, 360
 
@@ -61,7 +62,7 @@ def floor_patches(items, K, cam, n: int, rng) -> list[np.ndarray]:
         pts = np.concatenate([q, np.zeros((4, 1))], 1)
         if render.furniture_sdf(items, np.concatenate([pts, [[*c, 0.0]]])).min() < 0.3:
             continue
-        uv, z = R.project(pts, K, cam)
+        uv, z = project_points(pts, K, cam)
         if (z <= 0).any() or (uv[:, 0] < 0).any() or (uv[:, 0] > W - 1).any() or (uv[:, 1] < 0).any() \
                 or (uv[:, 1] > H - 1).any():
             continue

@@ -150,7 +150,7 @@ def _colour(k: int) -> np.ndarray:
 def preview(path: Path, background: np.ndarray | None, K: np.ndarray, cam2world: np.ndarray, width: int, height: int,
             parts: list[tuple[str, "object"]], path_xy: np.ndarray | None) -> None:
     """The scene seen from the camera over the plate (filled, see-through, outlined), and from above."""
-    from stages.detect.regions import project
+    from stages.geometry import project_points as project
 
     img = background.copy() if background is not None else np.full((height, width, 3), 255, np.uint8)
     over = img.copy()

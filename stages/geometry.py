@@ -861,6 +861,17 @@ def world_from_floor(n, d, forward_hint=(0.0, 0.0, 1.0)) -> np.ndarray:
     return M
 
 
+def project_points(points_world: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World points (N, 3) -> pixels (N, 2) and camera depth (N,); points behind the camera
+    (depth <= 0) get pixels that mean nothing, so callers keep ``depth > 0`` (or a near plane)."""
+    w2c = np.linalg.inv(cam2world)
+    Pc = points_world @ w2c[:3, :3].T + w2c[:3, 3]
+    z = Pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = (Pc @ np.asarray(K).T)[:, :2] / z[:, None]
+    return uv, z
+
+
 def scale_intrinsics(K, from_size, to_size) -> np.ndarray:
     """K for an image resized from ``from_size`` (w, h) to ``to_size``; pixel centres kept."""
     K = np.asarray(K, dtype=np.float64).copy()

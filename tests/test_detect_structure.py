@@ -6,6 +6,7 @@ import pytest
 from scenemi.data import render
 from stages.detect import regions as R
 from stages.detect import structure as S
+from stages.geometry import project_points
 
 W, H = 320, 180
 T = 46
@@ -41,7 +42,7 @@ def shot():
     box_mask = np.abs(frame(0) - frame(0, furniture=False)) > 1.0
     # a patch of floor right of the box, 1 x 0.6 m, as a region would cut it
     corners = np.array([[0.4, -0.2, 0.0], [1.4, -0.2, 0.0], [1.4, 0.4, 0.0], [0.4, 0.4, 0.0]])
-    uv, _ = R.project(corners, K, cams[0])
+    uv, _ = project_points(corners, K, cams[0])
     import cv2
 
     patch = np.zeros((H, W), np.uint8)
@@ -82,7 +83,7 @@ def test_wall_continuation_from_sfm_points():
     sofa = np.stack([rng.uniform(-0.8, 0.8, 400), np.full(400, 1.5), rng.uniform(0.0, 0.8, 400)], 1)
 
     def region(x0, x1, y, z1):
-        uv, _ = R.project(np.array([[x0, y, 0.0], [x1, y, 0.0], [x1, y, z1], [x0, y, z1]]), K, cam)
+        uv, _ = project_points(np.array([[x0, y, 0.0], [x1, y, 0.0], [x1, y, z1], [x0, y, z1]]), K, cam)
         import cv2
 
         m = np.zeros((H, W), np.uint8)
@@ -123,7 +124,7 @@ def test_detect_leaves_a_floor_patch_out_on_a_moving_camera(tmp_path):
     K, M = r["K"], r["cams"][0]
 
     def column(p):
-        return R.project(np.array([p]), K, M)[0][0]
+        return project_points(np.array([p]), K, M)[0][0]
 
     # every box is kept (an object's box holds the box's foot), the patch is not
     for bx, by, sx, sy, *_ in r["boxes"]:

@@ -17,18 +17,15 @@ def world_over_frame(image, K: np.ndarray, cam2world: np.ndarray, centre_xy, ste
     import cv2
 
     im = cv2.cvtColor(image, cv2.COLOR_GRAY2RGB) if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-    w2c = np.linalg.inv(np.asarray(cam2world, dtype=np.float64))
-    K = np.asarray(K, dtype=np.float64)
+    cam2world = np.asarray(cam2world, dtype=np.float64)
     lw = max(1, round(im.shape[1] / 640))
 
     def draw(X, colour, width):
-        Xc = X @ w2c[:3, :3].T + w2c[:3, 3]
-        ok = Xc[:, 2] > 0.2                     # in front of the camera only
+        uv, z = geo.project_points(X, K, cam2world)
+        ok = z > 0.2                            # in front of the camera only
         if ok.sum() < 2:
             return
-        uv = Xc[ok] @ K.T
-        uv = uv[:, :2] / uv[:, 2:3]
-        cv2.polylines(im, [np.round(uv * 16).astype(np.int32)], False, colour, width, cv2.LINE_AA, shift=4)
+        cv2.polylines(im, [np.round(uv[ok] * 16).astype(np.int32)], False, colour, width, cv2.LINE_AA, shift=4)
 
     cx, cy = float(centre_xy[0]), float(centre_xy[1])
     xs, ys = np.arange(cx - 3, cx + 3 + 1e-9, step), np.arange(cy - 2, cy + 6 + 1e-9, step)

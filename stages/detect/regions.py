@@ -82,16 +82,6 @@ def floor_depth(K: np.ndarray, cam2world: np.ndarray, width: int, height: int,
     return np.where(ok, t, np.nan).astype(np.float32)
 
 
-def project(points_world: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World points (N, 3) -> pixels (N, 2) and camera depth (N,)."""
-    w2c = np.linalg.inv(cam2world)
-    Pc = points_world @ w2c[:3, :3].T + w2c[:3, 3]
-    z = Pc[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (Pc @ np.asarray(K).T)[:, :2] / z[:, None]
-    return uv, z
-
-
 def foot_contacts(joints: np.ndarray, fps: float, valid: np.ndarray | None = None) -> np.ndarray:
     """(M, 3) floor points (z = 0) under the feet where they stand: ankle and toe joints low (within
     ``FOOT_CONTACT_Z_M`` of that joint's own lowest tenth, since a raw motion's soles need not sit

@@ -46,6 +46,8 @@ from pipeline.logging import get_logger
 from scenemi.core.io.atomic import publish_dir, temp_dir_for, write_json
 from scenemi.errors import InputError
 
+from stages.geometry import project_points
+
 from . import regions as R
 
 PRODUCER = "stages.detect"
@@ -290,7 +292,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         far = float(np.linalg.norm(contacts[:, :2] - M[:2, 3], axis=1).max())
         reach = min(R.MAX_FLOOR_M, R.FLOOR_REACH_FACTOR * far + R.FLOOR_REACH_MARGIN_M)
     fdepth = R.floor_depth(Ks, M, w, h)
-    uv, z = R.project(contacts, Ks, M) if len(contacts) else (np.zeros((0, 2)), np.zeros(0))
+    uv, z = project_points(contacts, Ks, M) if len(contacts) else (np.zeros((0, 2)), np.zeros(0))
     floor, finfo = R.floor_mask(work, R.floor_depth(Ks, M, w, h, max_floor_m=reach), uv[z > 0])
     finfo["reach_m"] = round(reach, 2)
     log.info("floor: %.0f%% of the picture, grown from %d foot contacts (%s)", 100 * finfo.get("fraction", 0.0),

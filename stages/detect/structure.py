@@ -29,6 +29,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from stages.geometry import project_points
+
 #: Frames searched for parallax (offsets from frame 0). The one where the two hypotheses land
 #: farthest apart (median over the region) within these bounds, with at least half the region
 #: in view, is compared: more parallax makes the test more decisive, up to the point where the
@@ -55,15 +57,6 @@ def _ncc(a: np.ndarray, b: np.ndarray) -> float:
     a, b = a - a.mean(), b - b.mean()
     den = float(np.sqrt((a * a).sum() * (b * b).sum()))
     return float((a * b).sum() / den) if den > 1e-9 else float("nan")
-
-
-def _project(X: np.ndarray, K: np.ndarray, cam2world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    w2c = np.linalg.inv(cam2world)
-    Pc = X @ w2c[:3, :3].T + w2c[:3, 3]
-    z = Pc[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (Pc @ K.T)[:, :2] / z[:, None]
-    return uv, z
 
 
 def _sample(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -106,8 +99,8 @@ def floor_parallax(mask: np.ndarray, fdepth: np.ndarray, rays: np.ndarray, K: np
     for off in offsets:
         if off >= len(cams):
             break
-        uf, zf = _project(X_floor, K, cams[off])
-        uu, zu = _project(X_up, K, cams[off])
+        uf, zf = project_points(X_floor, K, cams[off])
+        uu, zu = project_points(X_up, K, cams[off])
         inb = (zf > 0.1) & (zu > 0.1) & _in_image(uf, W, H) & _in_image(uu, W, H)
         if inb.sum() < max(MIN_PIXELS, 0.5 * len(inb)):
             continue
@@ -161,7 +154,7 @@ def wall_continuation(mask: np.ndarray, top_z: float, points_world: np.ndarray, 
     "standing" | "undecided", "points", "points_above", "on_surface", "why"}."""
     out = {"verdict": "undecided", "points": 0, "points_above": 0, "on_surface": None, "why": ""}
     H, W = mask.shape
-    uv, z = _project(np.asarray(points_world, np.float64), K, cam2world)
+    uv, z = project_points(np.asarray(points_world, np.float64), K, cam2world)
     ok = (z > 0.1) & np.isfinite(uv).all(1)
     ui, vi = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
     ok &= (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
