@@ -235,8 +235,9 @@ def test_merge_shares_a_region_among_the_objects_detected_in_it():
     chair[20:48, 60:88] = True
     chair2 = np.zeros_like(region)
     chair2[22:48, 62:86] = True     # the other detector's box on the same chair
-    dets = [D(label="table", source="objectron", score=0.65), D(label="chair", source="centernet", score=0.42),
-            D(label="chair", source="objectron", score=0.3)]
+    dets = [D(label="table", source="objectron", score=0.65, box=(12, 12, 50, 40)),
+            D(label="chair", source="centernet", score=0.42, box=(60, 20, 88, 48)),
+            D(label="chair", source="objectron", score=0.3, box=(62, 22, 86, 48))]
     objs = detect.merge([(region, 0.9, False)], dets, [table, chair, chair2])
     assert sorted(o["label"] for o in objs) == ["chair", "table"]
     by = {o["label"]: o for o in objs}
@@ -244,6 +245,26 @@ def test_merge_shares_a_region_among_the_objects_detected_in_it():
     assert (by["chair"]["mask"] | by["table"]["mask"]).sum() == region.sum()   # the outline is kept
     assert by["chair"]["mask"][30, 80] and by["table"]["mask"][30, 20]
     assert by["chair"]["sources"] == ["regions", "centernet", "objectron"]
+
+
+def test_merge_gives_the_overlap_of_two_masks_to_the_nearer_object():
+    """A chair in front of a table: the table's mask (a detector's GrabCut) takes in the chair's
+    backrest too. Those pixels are the chair's, whose box reaches lower in the picture (nearer on
+    the floor), whichever detection scores higher."""
+    from types import SimpleNamespace as D
+
+    region = np.zeros((60, 100), bool)
+    region[10:55, 10:90] = True
+    table = np.zeros_like(region)
+    table[10:35, 10:90] = True      # the table top, across the chair's backrest
+    chair = np.zeros_like(region)
+    chair[20:55, 40:60] = True
+    dets = [D(label="table", source="objectron", score=0.65, box=(10, 10, 90, 35)),
+            D(label="chair", source="objectron", score=0.42, box=(40, 20, 60, 55))]
+    by = {o["label"]: o for o in detect.merge([(region, 0.9, False)], dets, [table, chair])}
+    assert by["chair"]["mask"][20:35, 40:60].all()          # the backrest, in both masks
+    assert not by["table"]["mask"][20:35, 40:60].any()
+    assert by["table"]["mask"][15, 20] and by["table"]["mask"][15, 80]
 
 
 def test_sfm_points_inside_an_object_correct_its_depth(room, tmp_path):

@@ -154,13 +154,19 @@ def _clusters(members: list[tuple], iou: float = MERGE_IOU) -> list[list[tuple]]
 
 def _split(region: np.ndarray, groups: list[list[tuple]]) -> list[np.ndarray]:
     """A region's pixels shared out among the objects detected in it: each pixel to the nearest
-    object's detection mask (distance transform), so the region's outline is kept."""
+    object's detection mask (distance transform), so the region's outline is kept. A pixel inside
+    two objects' masks goes to the nearer object, the one whose boxes reach lower in the picture
+    (it stands nearer on the floor, so it hides the other there): a chair's backrest in front of a
+    table's top is the chair's."""
     dist = []
     for g in groups:
         m = np.logical_or.reduce([dm for _, dm in g]) & region
         dist.append(cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 3) if m.any()
                     else np.full(region.shape, np.inf, np.float32))
-    owner = np.argmin(np.stack(dist), 0)
+    # the tie-break is far below a pixel's distance step, so it only decides exact ties
+    bottom = np.array([max(float(d.box[3]) for d, _ in g) for g in groups])
+    rank = np.argsort(np.argsort(-bottom)).astype(np.float32)
+    owner = np.argmin(np.stack(dist) + 1e-3 * rank[:, None, None], 0)
     return [region & (owner == k) for k in range(len(groups))]
 
 
