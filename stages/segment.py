@@ -33,7 +33,10 @@ track when it is above 1.
 Background plate: for at most ``PLATE_FRAMES`` evenly spaced frames, the per-pixel, per-channel
 median of the values where the (further dilated) mask is free; pixels never free are filled by
 inpainting (``cv2.INPAINT_TELEA``); ``background.coverage`` is the fraction of pixels seen free at
-least once. The camera is assumed static here (the calibrate stage decides later whether it is).
+least once. A plate frame in which the masks miss the main person (:func:`hide_missed_person`) is
+not free near that person's boxes in the frames around it (``background.frames_missing_person``):
+on a rendered clip the masks missed an unclothed body for its first 15 frames, while it stood
+still, and the plate showed it. The camera is assumed static here (the calibrate stage decides later whether it is).
 
 ``segment.json``::
 
@@ -41,7 +44,7 @@ least once. The camera is assumed static here (the calibrate stage decides later
      "mean_area", "total_area", "bbox_per_frame": [[x0, y0, x1, y1], ...] (one per entry of
      frames)}], "main_track": id | null, "main_bbox": [[x0, y0, x1, y1] | null per frame],
      "n_people", "people_rule", "method", "threshold", "dilate_px", "background": {"method",
-     "coverage", "frames_used"}, "meta": {...}}
+     "coverage", "frames_used", "frames_missing_person"}, "meta": {...}}
 
 Areas are in pixels; boxes in pixels of the frames, ``x1``/``y1`` exclusive.
 """
@@ -83,6 +86,9 @@ PLATE_FRAMES = 60
 #: ... and at most this many bytes of frames held for it (fewer frames for very large images).
 PLATE_BYTES = 1 << 30
 PLATE_DILATE_FRACTION = 0.01
+#: A plate frame without the main person's mask hides the person's nearest boxes, grown by this
+#: fraction of their size on every side.
+MISSED_GROW = 0.5
 OVERLAY_TILES = 4
 OVERLAY_TILE_WIDTH = 480
 
@@ -220,6 +226,38 @@ def summarize_tracks(raw: list[dict], n_frames: int) -> tuple[list[dict], int | 
 # ----------------------------------------------------------------------------------------
 # Background plate
 # ----------------------------------------------------------------------------------------
+
+def hide_missed_person(free: np.ndarray, frame_idx, main_bbox: list, width: int, height: int,
+                       grow: float = MISSED_GROW) -> list[int]:
+    """Plate frames in which the main person's mask is missing are not free where the person
+    probably was (changed in place): near the main track's boxes of the nearest frames before and
+    after, grown by ``grow`` times their size. A person the masks miss for a while (an unclothed
+    body, an odd pose) otherwise enters the plate wherever it stood still in those frames.
+
+    ``free``: (k, H, W) bool, one row per plate frame ``frame_idx[k]``; ``main_bbox``: one box
+    (x0, y0, x1, y1) or None per video frame. Returns the plate frames changed."""
+    seen = np.array([b is not None for b in main_bbox], bool)
+    if not seen.any():          # nobody tracked: nothing to hide from
+        return []
+    where = np.flatnonzero(seen)
+    changed = []
+    for k, f in enumerate(frame_idx):
+        if seen[f]:
+            continue
+        near = []
+        before, after = where[where < f], where[where > f]
+        if len(before):
+            near.append(main_bbox[before[-1]])
+        if len(after):
+            near.append(main_bbox[after[0]])
+        for x0, y0, x1, y1 in near:
+            gx, gy = grow * (x1 - x0), grow * (y1 - y0)
+            a0, a1 = max(0, int(x0 - gx)), min(width, int(np.ceil(x1 + gx)))
+            b0, b1 = max(0, int(y0 - gy)), min(height, int(np.ceil(y1 + gy)))
+            free[k, b0:b1, a0:a1] = False
+        changed.append(int(f))
+    return changed
+
 
 def temporal_median(frames: np.ndarray, free: np.ndarray, rows_per_chunk: int = 64):
     """Per-pixel, per-channel median over time of the values where ``free``.
@@ -378,6 +416,10 @@ def run(video_json: str | os.PathLike, out_dir: str | os.PathLike, cfg: dict | N
             for f, b in zip(tr["frames"], tr["bbox_per_frame"]):
                 main_bbox[f] = b
 
+        missed = hide_missed_person(plate_free, plate_idx, main_bbox, W, H)
+        if missed:
+            log.info("background: %d of %d plate frames have no mask of the main person; their pixels "
+                     "near its boxes in the frames around them are not used", len(missed), len(plate_idx))
         plate, covered = temporal_median(plate_frames, plate_free)
         coverage = float(covered.mean())
         if not covered.all():
@@ -405,6 +447,7 @@ def run(video_json: str | os.PathLike, out_dir: str | os.PathLike, cfg: dict | N
             "background": {"method": "temporal median of person-free pixels (static camera assumed), "
                                      "inpainted where never free",
                            "coverage": round(coverage, 6), "frames_used": [int(i) for i in plate_idx],
+                           "frames_missing_person": missed,
                            "mask_dilate_px": plate_radius},
             "meta": {"producer": PRODUCER, "version": __version__, "units": "pixels",
                      "link": {"iou": LINK_IOU, "max_gap": MAX_GAP, "stride": ds},

@@ -98,6 +98,28 @@ def test_temporal_median_of_free_pixels(rng):
     assert (plate[1, 1] == frames_[4, 1, 1]).all()
 
 
+def test_a_person_the_masks_miss_stays_out_of_the_plate():
+    """The masks miss a person standing still in the first plate frames (an unclothed body in a
+    rendered clip). Those frames would put it into the median wherever it stood; they are not
+    free near its boxes in the nearest frames that see it, and the plate shows the wall."""
+    H, W, n = 40, 60, 10
+    wall, skin = np.array([200, 200, 200], np.uint8), np.array([150, 180, 230], np.uint8)
+    frames_ = np.tile(wall, (n, H, W, 1))
+    frames_[:, 10:30, 20:30] = skin                  # the person, never moving
+    free = np.ones((n, H, W), bool)
+    main_bbox = [None] * 6 + [[20, 10, 30, 30]] * 4    # masked from frame 6 on
+    free[6:, 10:30, 20:30] = False
+    before, _ = segment.temporal_median(frames_, free.copy())
+    assert (before[20, 25] == skin).all()            # the missed frames win the median
+    changed = segment.hide_missed_person(free, np.arange(n), main_bbox, W, H)
+    assert changed == [0, 1, 2, 3, 4, 5]
+    assert not free[:6, 10:30, 20:30].any() and not free[:6, 5:35, 15:35].any()   # the box, grown by half
+    assert free[:6, :, :12].all() and free[:6, :, 38:].all()   # far from it: untouched
+    plate, covered = segment.temporal_median(frames_, free)
+    assert not covered[20, 25]                       # never seen free: inpainted by the stage
+    assert segment.hide_missed_person(free, np.arange(n), [None] * n, W, H) == []   # nobody tracked
+
+
 def _labels(h, w, boxes):
     lab = np.zeros((h, w), np.int32)
     comps = []
