@@ -10,6 +10,11 @@ item is left out) goes through the plane + parallax test, and so do ``--patches`
 quadrilaterals between the items, 0.5-1.5 m a side, that stand at least 10 cm tall when lifted
 upright (smaller ones are left out as flat before this test). An item should come out "standing", a patch
 "floor". Prints a Markdown table and writes JSON (``--json``).
+
+The same masks also go through the floor-lines test of the first view alone
+(:func:`stages.detect.regions.floor_lines_test`, the test of any camera, static ones included),
+against the true floor mask of that view (the floor's pixels that no item covers): an item must
+not come out "floor" ("standing" or "undecided" are both right for it), a patch should.
 """
 from __future__ import annotations
 
@@ -90,18 +95,27 @@ def run_clip(name: str, slide_m: float, n_frames: int, n_patches: int, library) 
         return cache[t]
 
     fdepth, rays = R.floor_depth(K, cams[0], W, H), R.pixel_rays(K, W, H)
+    first = render.render_clip(None, cams[0], K, W, H, room=room, ss=1, furniture=items)[0]
+    empty_rgb = render.render_clip(None, cams[0], K, W, H, room=room, ss=1)[0]
+    # the true floor of the first view: pixels whose ray meets the floor short of the back wall,
+    # and that no item covers
+    ground = cams[0][:3, 3] + rays @ cams[0][:3, :3].T * fdepth[..., None]
+    free = np.abs(first.astype(np.float32) - empty_rgb.astype(np.float32)).max(-1) <= 1.0
+    floor = np.isfinite(fdepth) & (ground[..., 1] < spec["wall_y"]) & free
     rows = []
     for it in items:
         others = [o for o in items if o is not it]
         without = render.render_clip(None, cams[0], K, W, H, room=room, ss=1, furniture=others)[0]
         mask = np.abs(frame(0) - without.astype(np.float32).mean(-1)) > 1.0
         r = S.floor_parallax(mask, fdepth, rays, K, cams, frame)
-        rows.append({"clip": name, "what": it.name, "truth": "standing", **r})
+        lines = R.floor_lines_test(first, floor & ~mask, [mask])[0]
+        rows.append({"clip": name, "what": it.name, "truth": "standing", **r, "floor_lines": lines})
     empty = render.render_clip(None, cams[0], K, W, H, room=room, ss=1)[0].astype(np.float32).mean(-1)
     seen_floor = np.abs(frame(0) - empty) <= 1.0          # a region holds no furniture pixel
     for k, m in enumerate(floor_patches(items, K, cams[0], n_patches, np.random.default_rng(0))):
         r = S.floor_parallax(m & seen_floor, fdepth, rays, K, cams, frame)
-        rows.append({"clip": name, "what": f"floor patch {k}", "truth": "floor", **r})
+        lines = R.floor_lines_test(first, floor & ~m, [m & seen_floor])[0]
+        rows.append({"clip": name, "what": f"floor patch {k}", "truth": "floor", **r, "floor_lines": lines})
     return rows
 
 
@@ -116,15 +130,21 @@ def main(argv=None) -> int:
     lib = FurnitureLibrary.open()
     t0 = time.perf_counter()
     rows = [r for c in args.clips for r in run_clip(c, args.slide_m, args.frames, args.patches, lib)]
-    print("| clip | what | truth | verdict | frame | parallax (px) | NCC floor | NCC upright |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| clip | what | truth | verdict | frame | parallax (px) | NCC floor | NCC upright "
+          "| floor lines: verdict | continued / inner (px) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+        fl = r["floor_lines"]
         print(f"| {r['clip']} | {r['what']} | {r['truth']} | {r['verdict']} | {r['frame']} | {r['parallax_px']} | "
-              f"{r['ncc_floor']} | {r['ncc_upright']} |")
+              f"{r['ncc_floor']} | {r['ncc_upright']} | {fl['verdict']} | {fl['continued_px']:.0f} / {fl['inner_px']:.0f} |")
     right = sum(r["verdict"] == r["truth"] for r in rows)
-    print(f"\n{right} of {len(rows)} right ({time.perf_counter() - t0:.0f} s)")
+    items = [r for r in rows if r["truth"] == "standing"]
+    lines_wrong = sum(r["floor_lines"]["verdict"] == "floor" for r in items)
+    lines_floor = sum(r["floor_lines"]["verdict"] == "floor" for r in rows if r["truth"] == "floor")
+    print(f"\n{right} of {len(rows)} right ({time.perf_counter() - t0:.0f} s); floor lines: {lines_wrong} of "
+          f"{len(items)} items taken for floor, {lines_floor} of {len(rows) - len(items)} patches found floor")
     if args.json:
-        Path(args.json).write_text(json.dumps({"rows": rows, "right": right, "n": len(rows),
+        Path(args.json).write_text(json.dumps({"rows": rows, "right": right, "n": len(rows), "floor_lines_items_wrong": lines_wrong,
                                                "slide_m": args.slide_m, "frames": args.frames}, indent=1))
     return 0
 

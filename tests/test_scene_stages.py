@@ -374,3 +374,25 @@ def test_walls_benchmark_on_the_test_room(room, tmp_path):
     assert row["tilt_deg"] < 2.0 and abs(row["dist_err_m"]) < 0.15 and row["pushed_m"] == 0.0
     assert row["true_dist_m"] == pytest.approx(F.WALL_Y - 2.3, abs=0.05)
     assert "| kept |" in bw.markdown([row])
+
+
+def test_floor_lines_run_on_through_a_dark_patch_of_floor_but_not_through_an_object():
+    """A checkerboard floor in perspective-free form: a leaf shadow (the same squares at half the
+    brightness) stops the colour growth like an object, but the squares' edges run on through it;
+    a striped box hides them, and a plain one has no lines to tell by."""
+    H, W = 240, 320
+    yy, xx = np.mgrid[0:H, 0:W]
+    img = np.where(((yy // 20) + (xx // 20)) % 2 == 0, 200, 60).astype(np.float64)
+    img = np.repeat(img[..., None], 3, -1)
+    shadow = (yy - 80) ** 2 / 35 ** 2 + (xx - 80) ** 2 / 50 ** 2 < 1
+    img[shadow] *= 0.45
+    box = (yy >= 60) & (yy < 140) & (xx >= 180) & (xx < 260)
+    img[box] = np.where(((xx[box] + yy[box]) // 7) % 2 == 0, 150, 90)[:, None]   # diagonal stripes
+    plain = (yy >= 170) & (yy < 220) & (xx >= 200) & (xx < 250)
+    img[plain] = 120
+    img = img.astype(np.uint8)
+    floor = ~(shadow | box | plain)
+    t = R.floor_lines_test(img, floor, [shadow, box, plain])
+    assert [x["verdict"] for x in t] == ["floor", "standing", "undecided"], t
+    assert t[0]["continued_px"] >= R.FLOOR_LINES_FRAC * t[0]["inner_px"] > 0
+    assert t[1]["continued_px"] < 0.2 * t[1]["inner_px"]

@@ -23,6 +23,13 @@ class: whatever stands on the floor interrupts it.
    in a box above it (the region is sure foreground, the floor sure background), so a speaker
    keeps its top although the wall behind it is not floor either.
 
+6. **Floor lines through a region** (:func:`floor_lines_test`). A dark patch of a textured floor
+   (a leaf shadow, a stain) stops the colour growth like an object, but the floor's own straight
+   lines (tile joints, a checkerboard's edges, planks) run on through it, while an object hides
+   them: a region whose inner segments mostly continue segments of the floor mask, within
+   ``FLOOR_LINE_TOL_PX`` and ``FLOOR_LINE_TOL_DEG``, is floor. A region with too few inner
+   segments to tell is kept.
+
 All the work is on a copy of the plate scaled to ``WORK_SIDE`` pixels on its longer side; masks
 come back at full size.
 """
@@ -43,11 +50,19 @@ FOOT_CONTACT_SPEED = 0.35  # ... and this slow (m/s) stands on the floor
 SUPERPIXEL_FRAC = 0.015   # superpixel size, fraction of the working image's longer side
 SEED_COLOUR_DELTA = 6.0    # ... or its colour within this of a seed superpixel's (patterned floors)
 SEED_HUE_DELTA = 7.0       # a floor superpixel's (a, b) is within this of some seed superpixel's
-GROW_DELTA = (6.0, 12.0)
-SPLIT_DELTA = 25.0         # Lab distance across which a candidate region is cut in two   # Lab distance (L halved) between touching floor superpixels: tight, loose pass
+GROW_DELTA = (6.0, 12.0)    # Lab distance (L halved) between touching floor superpixels: tight, loose pass
+SPLIT_DELTA = 25.0         # Lab distance across which a candidate region is cut in two
 MIN_REGION_FRAC = 0.0015   # object regions smaller than this fraction of the image are dropped
 EDGE_TOLERANCE_FRAC = 0.012  # a column's floor must stop this far below the far edge to count
 GROW_UP_FACTOR = 1.5       # an object's box grows upwards by this much of its region's height
+FLOOR_LINE_MIN_FRAC = 0.015  # the floor-lines test's segments: at least this fraction of the diagonal
+FLOOR_LINE_ON_FLOOR = 0.8    # a segment with this much of its length on the floor mask is a floor line
+FLOOR_LINE_INSIDE = 0.3      # a segment with this much inside a region is the region's (and, with as
+                             # much on the floor, runs from the floor into it)
+FLOOR_LINE_TOL_PX = 1.5      # a segment continues a floor line when both of the line's ends lie this
+FLOOR_LINE_TOL_DEG = 3.0     # ... close to its own line (working pixels), within this angle
+FLOOR_LINES_EVIDENCE = 1.0   # a region is judged when its segments add up to this many sqrt(area) ...
+FLOOR_LINES_FRAC = 0.6       # ... and is floor when this much of their length continues floor lines
 
 
 @dataclass
@@ -351,6 +366,71 @@ def object_regions(floor: np.ndarray, edge: np.ndarray, fdepth: np.ndarray, imag
         if score < 0.3:   # hangs in front of the floor without standing on it: not ours
             continue
         out.append((m, score, touches))
+    return out
+
+
+def _sample_points(seg: np.ndarray) -> np.ndarray:
+    """Points every pixel along each segment: (N, K, 2) for N segments (K: the longest's length)."""
+    L = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
+    t = np.linspace(0.0, 1.0, max(2, int(np.ceil(L.max())) if len(L) else 2))
+    return seg[:, None, :2] + t[None, :, None] * (seg[:, None, 2:4] - seg[:, None, :2])
+
+
+def _fraction_on(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    H, W = mask.shape
+    u = np.clip(np.round(pts[..., 0]).astype(int), 0, W - 1)
+    v = np.clip(np.round(pts[..., 1]).astype(int), 0, H - 1)
+    return mask[v, u].mean(-1)
+
+
+def floor_lines_test(image_rgb: np.ndarray, floor: np.ndarray, masks: list[np.ndarray],
+                     segments: np.ndarray | None = None) -> list[dict]:
+    """Does the floor's texture run on through each region (working size)? See step 6 above.
+
+    Segments (``FLOOR_LINE_MIN_FRAC`` of the diagonal) are floor lines when ``FLOOR_LINE_ON_FLOOR``
+    of their length lies on ``floor``, and a region's own when as much lies inside it (eroded by
+    2 px, so that its outline is not counted). An inner segment continues the floor when some floor
+    line lies on its line. Returns per mask ``{"inner_px", "continued_px", "verdict"}``, verdict
+    ``floor`` (at least ``FLOOR_LINES_FRAC`` of the inner length continues), ``standing`` or
+    ``undecided`` (inner segments shorter than ``FLOOR_LINES_EVIDENCE`` sqrt(area) in all)."""
+    from stages.geometry import detect_segments
+
+    H, W = floor.shape
+    if segments is None:
+        segments = detect_segments(image_rgb, min_length=FLOOR_LINE_MIN_FRAC * np.hypot(H, W))
+    seg = np.asarray(segments, np.float64).reshape(-1, 4)
+    pts = _sample_points(seg) if len(seg) else np.zeros((0, 2, 2))
+    on_floor = _fraction_on(floor, pts) >= FLOOR_LINE_ON_FLOOR if len(seg) else np.zeros(0, bool)
+    F = seg[on_floor]
+    fdir = F[:, 2:] - F[:, :2]
+    fdir /= np.maximum(np.linalg.norm(fdir, axis=1, keepdims=True), 1e-9)
+    cos_tol = np.cos(np.radians(FLOOR_LINE_TOL_DEG))
+    out = []
+    floor_frac = _fraction_on(floor, pts) if len(seg) else np.zeros(0)
+    for m in masks:
+        er = cv2.erode(m.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        in_frac = _fraction_on(er, pts) if len(seg) else np.zeros(0)
+        inner = np.flatnonzero(in_frac >= FLOOR_LINE_INSIDE)
+        inner_px = continued_px = 0.0
+        for i in inner:
+            p0, p1 = seg[i, :2], seg[i, 2:]
+            L = float(np.linalg.norm(p1 - p0))
+            d = (p1 - p0) / max(L, 1e-9)
+            n = np.array([-d[1], d[0]])
+            inner_px += L * in_frac[i]
+            # one segment running from the floor into the region, or one on the line of a floor line
+            crosses = floor_frac[i] >= FLOOR_LINE_INSIDE
+            if not crosses and len(F):
+                near = (np.abs((F[:, :2] - p0) @ n) < FLOOR_LINE_TOL_PX) & (np.abs((F[:, 2:] - p0) @ n) < FLOOR_LINE_TOL_PX)
+                crosses = bool((near & (np.abs(fdir @ d) >= cos_tol)).any())
+            if crosses:
+                continued_px += L * in_frac[i]
+        if inner_px < FLOOR_LINES_EVIDENCE * np.sqrt(max(m.sum(), 1)):
+            verdict = "undecided"
+        else:
+            verdict = "floor" if continued_px >= FLOOR_LINES_FRAC * inner_px else "standing"
+        out.append({"inner_px": round(float(inner_px), 1), "continued_px": round(float(continued_px), 1),
+                    "verdict": verdict})
     return out
 
 

@@ -5,7 +5,8 @@ Output folder ``out_dir`` (``<results>/<video>/detect/``), published atomically:
     objects.json        {"image", "width", "height", "camera_frame", "objects": [{"id", "label",
                          "label_source", "score", "box", "mask", "mask_area", "sources",
                          "touches_frame"}], "floor_mask", "n_objects", "floor": {...},
-                         "structure": null or [{"box", "verdict", "why", "parallax", "wall"}], "meta"}
+                         "structure": null or [{"box", "verdict", "why", "parallax", "wall"}],
+                         "floor_lines": [{"box", "inner_px", "continued_px", "verdict"}], "meta"}
     masks/obj00.png     one 8-bit mask per object (255 = object), full image size
     floor.png           the floor's mask
     overlay.jpg         the image with the floor tinted and each object outlined and labelled
@@ -22,7 +23,9 @@ Sources (:mod:`stages.detect.regions` for the first):
    detector names it; score: the fraction of its lower edge that meets the floor (or the frame).
    With a moving camera, :mod:`stages.detect.structure` then tests each region against later
    frames and the SfM cloud: a patch lying on the floor or the foot of a wall is left out too,
-   and ``structure`` records every region's verdict.
+   and ``structure`` records every region's verdict. A region that no detector names is left out
+   as floor where the floor's straight lines run on through it (:func:`regions.floor_lines_test`:
+   the dark patches of a textured floor); ``floor_lines`` records each such region's test.
 2. **Learned detectors** (:mod:`stages.detect.learned`: CenterNet COCO-80 and MediaPipe's
    Objectron SSD, ONNX, config ``detectors``). Each detection's box becomes a mask by GrabCut;
    one that overlaps a region (mask IoU >= ``MERGE_IOU`` or most of it inside) names that
@@ -339,6 +342,18 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
     dets = _learned(img, names, thresholds, log)
     det_masks = [R.box_mask(work, np.asarray(d.box) * s, floor) for d in dets]
     objs = merge(grown, dets, det_masks)
+    # regions no detector named: a dark patch of a textured floor, whose lines run on through it?
+    alone = [o for o in objs if o["sources"] == ["regions"]]
+    floor_lines = []
+    if alone:
+        tests = R.floor_lines_test(work, floor, [o["mask"] for o in alone])
+        for o, t in zip(alone, tests):
+            floor_lines.append({"box": [int(round(v / s)) for v in _box(o["mask"])], **t})
+        drop = {id(o) for o, t in zip(alone, tests) if t["verdict"] == "floor"}
+        if drop:
+            log.info("floor lines: %d of %d unnamed regions are floor (its lines run on through them)",
+                     len(drop), len(alone))
+        objs = [o for o in objs if id(o) not in drop]
     # full size, sorted left to right so that ids read like the picture
     for o in objs:
         o["mask"] = R.to_full(o["mask"], W, H)
@@ -365,7 +380,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         cv2.imwrite(str(tmp / "overlay.jpg"), cv2.cvtColor(_overlay(img, floor_full, objs), cv2.COLOR_RGB2BGR),
                     [cv2.IMWRITE_JPEG_QUALITY, 88])
         rec = {"image": what, "width": W, "height": H, "objects": records, "n_objects": len(records),
-               "floor_mask": "floor.png", "structure": structure,
+               "floor_mask": "floor.png", "structure": structure, "floor_lines": floor_lines,
                "floor": {"fraction": finfo.get("fraction", 0.0), "seeds": finfo["seeds"], "reach_m": finfo["reach_m"],
                          "seed_source": finfo["seed_source"], "far_edge": einfo},
                "detectors": list(names), "detector_thresholds": {k: thresholds[k] for k in names if k in thresholds},
