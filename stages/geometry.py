@@ -872,6 +872,22 @@ def project_points(points_world: np.ndarray, K: np.ndarray, cam2world: np.ndarra
     return uv, z
 
 
+def vertical_segments(segments: np.ndarray, K: np.ndarray, cam2world: np.ndarray, tol_deg: float = 1.5) -> np.ndarray:
+    """(N,) bool: the segments ``(N, 4)`` that run towards the camera's vertical vanishing point
+    (the world's up, z, seen through ``K`` and ``cam2world``), within ``tol_deg``: the images of
+    upright edges (a cabinet's corner, a wall's joint, a leg). On the floor only a line passing
+    right under the camera does that."""
+    seg = np.asarray(segments, np.float64).reshape(-1, 4)
+    if not len(seg):
+        return np.zeros(0, bool)
+    vp = np.asarray(K, np.float64) @ (np.asarray(cam2world, np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
+    mid = 0.5 * (seg[:, :2] + seg[:, 2:])
+    d = _unit(seg[:, 2:] - seg[:, :2])
+    # towards the vanishing point from the segment's middle (a direction when it lies at infinity)
+    t = _unit(vp[:2][None] - mid * vp[2]) if abs(vp[2]) > 1e-12 else np.broadcast_to(_unit(vp[:2]), d.shape)
+    return np.abs(np.sum(d * t, axis=1)) >= math.cos(math.radians(tol_deg))
+
+
 def scale_intrinsics(K, from_size, to_size) -> np.ndarray:
     """K for an image resized from ``from_size`` (w, h) to ``to_size``; pixel centres kept."""
     K = np.asarray(K, dtype=np.float64).copy()

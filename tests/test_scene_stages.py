@@ -396,3 +396,57 @@ def test_floor_lines_run_on_through_a_dark_patch_of_floor_but_not_through_an_obj
     assert [x["verdict"] for x in t] == ["floor", "standing", "undecided"], t
     assert t[0]["continued_px"] >= R.FLOOR_LINES_FRAC * t[0]["inner_px"] > 0
     assert t[1]["continued_px"] < 0.2 * t[1]["inner_px"]
+
+
+def test_regions_cut_by_a_thin_part_of_their_colour_are_joined():
+    """A bar stool: seat and base are two regions (the pole is thinner than the cleaning keeps);
+    pixels of their colour link them, so they are one. A box of the same colour below a gap of
+    floor, and a red box right under the seat, stay apart."""
+    H, W = 120, 160
+    img = np.full((H, W, 3), 200, np.uint8)
+    teal, red = (30, 130, 140), (200, 30, 30)
+    seat = np.zeros((H, W), bool); seat[20:45, 20:50] = True
+    base = np.zeros((H, W), bool); base[60:70, 22:48] = True
+    for m in (seat, base):
+        img[m] = teal
+    img[45:60, 34:36] = teal                        # the pole, 2 px wide
+    other = np.zeros((H, W), bool); other[20:45, 100:130] = True
+    apart = np.zeros((H, W), bool); apart[55:70, 100:130] = True   # same colour, floor between
+    img[other] = teal
+    img[apart] = teal
+    red_box = np.zeros((H, W), bool); red_box[90:110, 20:50] = True
+    img[red_box] = red
+    masks, groups = R.join_bridged([seat, base, other, apart, red_box], img)
+    assert sorted(map(sorted, groups)) == [[0, 1], [2], [3], [4]]
+    stool = masks[[sorted(g) for g in groups].index([0, 1])]
+    assert stool[50, 34] and stool[50, 35] and not stool[50, 30]    # the pole, not the floor beside it
+    assert (stool & seat).sum() == seat.sum() and (stool & base).sum() == base.sum()
+
+
+def test_upright_edges_inside_a_detection_the_floor_grew_over():
+    """A cabinet of the floor's colours: the floor mask takes it in, but its corners run towards
+    the vertical vanishing point, which the floor's own lines do not; so the detector's box is an
+    object again. Without upright edges, or off the floor mask, nothing changes."""
+    from stages.geometry import vertical_segments
+
+    K = np.array([[300.0, 0, 160], [0, 300.0, 120], [0, 0, 1]])
+    pitch = np.radians(20.0)                       # looking 20 deg down, along world +y
+    fwd = np.array([0.0, np.cos(pitch), -np.sin(pitch)])
+    down = np.array([0.0, -np.sin(pitch), -np.cos(pitch)])
+    M = np.eye(4)
+    M[:3, :3] = np.stack([[1.0, 0, 0], down, fwd], 1)
+    M[:3, 3] = [0, 0, 1.5]
+    vp = K @ (M[:3, :3].T @ [0, 0, 1.0])
+    vp = vp[:2] / vp[2]                            # below the picture: up points away from it
+    assert vp[1] > 240
+    toward = lambda x, y, L: [x, y, x + L * (vp[0] - x) / np.hypot(*(vp - [x, y])), y + L * (vp[1] - y) / np.hypot(*(vp - [x, y]))]
+    segs = np.array([toward(60, 100, 40), toward(90, 100, 40), [250, 30, 250, 70], [40, 150, 120, 150]])
+    assert vertical_segments(segs, K, M).tolist() == [True, True, False, False]
+    floor = np.ones((240, 320), bool)
+    box = (50, 90, 100, 170)                        # x0, y0, x1, y1: 80 px tall
+    vert = vertical_segments(segs, K, M)
+    assert R.floor_hides(box, floor, segs, vert)
+    assert not R.floor_hides(box, floor, segs, np.zeros(len(segs), bool))
+    off = floor.copy()
+    off[80:180, 40:110] = False                     # the floor mask did not grow over it
+    assert not R.floor_hides(box, off, segs, vert)

@@ -63,6 +63,11 @@ FLOOR_LINE_TOL_PX = 1.5      # a segment continues a floor line when both of the
 FLOOR_LINE_TOL_DEG = 3.0     # ... close to its own line (working pixels), within this angle
 FLOOR_LINES_EVIDENCE = 1.0   # a region is judged when its segments add up to this many sqrt(area) ...
 FLOOR_LINES_FRAC = 0.6       # ... and is floor when this much of their length continues floor lines
+BRIDGE_OVERLAP = 0.3         # two regions one above the other, columns overlapping this much of the narrower,
+BRIDGE_GAP_FRAC = 1.0        # ... at most this much of the taller one's height apart,
+BRIDGE_DELTA = 20.0          # ... and their mean colours this close (Lab), are one object when linked
+HIDDEN_FLOOR_FRAC = 0.5      # a detector's box this much on the floor mask, with upright edges inside
+HIDDEN_UPRIGHT_FRAC = 0.5    # ... this much of its height in all, is an object the floor grew over
 
 
 @dataclass
@@ -383,6 +388,54 @@ def _fraction_on(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return mask[v, u].mean(-1)
 
 
+def join_bridged(masks: list[np.ndarray], image_rgb: np.ndarray) -> tuple[list[np.ndarray], list[list[int]]]:
+    """Regions that are one object cut by a thin part: a bar stool's seat above its base, the pole
+    between them thinner than the cleaning keeps (or taken for floor). Two regions one above the
+    other (their columns overlapping by ``BRIDGE_OVERLAP`` of the narrower, at most
+    ``BRIDGE_GAP_FRAC`` of the taller's height apart) of alike colours (mean Lab distance,
+    lightness counting a third as for the floor, under ``BRIDGE_DELTA``) are joined when pixels of that colour link them across the gap (one
+    connected piece). Returns the masks, joined ones first merged in place, and the groups of
+    input indices each output mask came from."""
+    lab = _lab(image_rgb).astype(np.float64)
+    groups = [[k] for k in range(len(masks))]
+    masks = [m.copy() for m in masks]
+    changed = True
+    while changed:
+        changed = False
+        boxes = [(np.nonzero(m.any(0))[0], np.nonzero(m.any(1))[0]) for m in masks]
+        for i in range(len(masks)):
+            for j in range(len(masks)):
+                if i == j or not len(boxes[i][0]) or not len(boxes[j][0]):
+                    continue
+                (xi, yi), (xj, yj) = boxes[i], boxes[j]
+                top_gap = yj[0] - yi[-1]            # j below i
+                lo, hi = max(xi[0], xj[0]), min(xi[-1], xj[-1])
+                narrow = min(xi[-1] - xi[0], xj[-1] - xj[0]) + 1
+                if hi - lo + 1 < BRIDGE_OVERLAP * narrow or top_gap < 0 \
+                        or top_gap > max(4, BRIDGE_GAP_FRAC * max(len(yi), len(yj))):
+                    continue
+                ci, cj = lab[masks[i]].mean(0), lab[masks[j]].mean(0)
+                if _lab_distance(ci, cj) >= BRIDGE_DELTA:
+                    continue
+                y0, y1 = yi[-1] - 1, yj[0] + 2
+                like = np.zeros(masks[i].shape, bool)
+                like[y0:y1, lo:hi + 1] = _lab_distance(lab[y0:y1, lo:hi + 1].astype(np.float64), 0.5 * (ci + cj)) < BRIDGE_DELTA
+                both = like | masks[i] | masks[j]
+                n, comp = cv2.connectedComponents(both.astype(np.uint8), connectivity=8)
+                shared = np.intersect1d(np.unique(comp[masks[i]]), np.unique(comp[masks[j]]))
+                shared = shared[shared > 0]
+                if not len(shared):
+                    continue
+                masks[i] = masks[i] | masks[j] | (like & np.isin(comp, shared))
+                groups[i] += groups[j]
+                del masks[j], groups[j]
+                changed = True
+                break
+            if changed:
+                break
+    return masks, groups
+
+
 def floor_lines_test(image_rgb: np.ndarray, floor: np.ndarray, masks: list[np.ndarray],
                      segments: np.ndarray | None = None) -> list[dict]:
     """Does the floor's texture run on through each region (working size)? See step 6 above.
@@ -487,8 +540,10 @@ def grow_region(image_rgb: np.ndarray, region: np.ndarray, floor: np.ndarray, *,
     return cv2.morphologyEx(m.astype(np.uint8), cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8)).astype(bool)
 
 
-def box_mask(image_rgb: np.ndarray, box, floor: np.ndarray, iterations: int = 4) -> np.ndarray:
-    """A detector's box -> the object's mask (GrabCut from the rectangle; the floor sure not)."""
+def box_mask(image_rgb: np.ndarray, box, floor: np.ndarray, iterations: int = 4, *,
+             trust_floor: bool = True) -> np.ndarray:
+    """A detector's box -> the object's mask (GrabCut from the rectangle; the floor sure not, or
+    only outside the box with ``trust_floor=False``: see :func:`floor_hides`)."""
     H, W = floor.shape
     x0, y0, x1, y1 = [int(round(v)) for v in box]
     x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
@@ -496,7 +551,12 @@ def box_mask(image_rgb: np.ndarray, box, floor: np.ndarray, iterations: int = 4)
         return np.zeros((H, W), bool)
     gc = np.full((H, W), cv2.GC_BGD, np.uint8)
     gc[y0:y1, x0:x1] = cv2.GC_PR_FGD
-    gc[floor] = cv2.GC_BGD
+    if trust_floor:
+        gc[floor] = cv2.GC_BGD
+    else:
+        outside = floor.copy()
+        outside[y0:y1, x0:x1] = False
+        gc[outside] = cv2.GC_BGD
     cx, cy, hw, hh = (x0 + x1) // 2, (y0 + y1) // 2, max(1, (x1 - x0) // 8), max(1, (y1 - y0) // 8)
     if not floor[cy, cx]:
         gc[cy - hh:cy + hh + 1, cx - hw:cx + hw + 1] = cv2.GC_FGD
@@ -510,6 +570,29 @@ def box_mask(image_rgb: np.ndarray, box, floor: np.ndarray, iterations: int = 4)
         return m
     k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     return lab == k
+
+
+def floor_hides(box, floor: np.ndarray, segments: np.ndarray, vertical: np.ndarray) -> bool:
+    """Has the floor mask taken in a detected object? True when the detector's ``box`` (working
+    pixels) lies at least ``HIDDEN_FLOOR_FRAC`` on the floor mask and upright edges run inside it
+    over the floor mask (``vertical``: :func:`stages.geometry.vertical_segments` of ``segments``),
+    ``HIDDEN_UPRIGHT_FRAC`` of the box's height in all. A floor whose colours an object shares
+    (beige squares, a beige cabinet) grows over it, but the floor has no upright edges: only a
+    line passing right under the camera points at the vertical vanishing point."""
+    H, W = floor.shape
+    x0, y0, x1, y1 = [int(round(v)) for v in box]
+    x0, y0, x1, y1 = max(0, x0), max(0, y0), min(W, x1), min(H, y1)
+    if x1 - x0 < 3 or y1 - y0 < 3 or floor[y0:y1, x0:x1].mean() < HIDDEN_FLOOR_FRAC:
+        return False
+    seg = np.asarray(segments, np.float64).reshape(-1, 4)[np.asarray(vertical, bool)]
+    if not len(seg):
+        return False
+    inb = np.zeros_like(floor)
+    inb[y0:y1, x0:x1] = True
+    pts = _sample_points(seg)
+    inside = _fraction_on(inb & floor, pts) >= 0.7
+    L = np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])
+    return bool(L[inside].sum() >= HIDDEN_UPRIGHT_FRAC * (y1 - y0))
 
 
 def working_scale(width: int, height: int, side: int = WORK_SIDE) -> float:

@@ -19,7 +19,8 @@ Sources (:mod:`stages.detect.regions` for the first):
 1. **Regions** (class-agnostic, the default's backbone): the floor grown from the raw motion's
    foot contacts, and the non-floor regions whose lower edge meets it; a region standing taller
    than ``WALL_HEIGHT_M`` is a wall, one lower than ``FLAT_HEIGHT_M`` a patch of floor: both are
-   left out. Label ``unknown`` unless a
+   left out. Two regions one above the other that pixels of their colour link (a stool's seat and
+   base, the pole between them) are one (:func:`regions.join_bridged`). Label ``unknown`` unless a
    detector names it; score: the fraction of its lower edge that meets the floor (or the frame).
    With a moving camera, :mod:`stages.detect.structure` then tests each region against later
    frames and the SfM cloud: a patch lying on the floor or the foot of a wall is left out too,
@@ -30,7 +31,10 @@ Sources (:mod:`stages.detect.regions` for the first):
    Objectron SSD, ONNX, config ``detectors``). Each detection's box becomes a mask by GrabCut;
    one that overlaps a region (mask IoU >= ``MERGE_IOU`` or most of it inside) names that
    region, the others become objects of their own. People, and classes that are none of ours
-   (footwear, vehicles), are dropped.
+   (footwear, vehicles), are dropped. Where the floor mask has grown over a detection's box
+   and upright edges run inside it (:func:`regions.floor_hides`: a cabinet of the floor's
+   colours), GrabCut runs there without the floor and the mask is cut out of the floor
+   (``floor.hid``).
 
 Masks are those of the working copy (640 px), scaled back.
 """
@@ -49,7 +53,7 @@ from pipeline.logging import get_logger
 from scenemi.core.io.atomic import publish_dir, temp_dir_for, write_json
 from scenemi.errors import InputError
 
-from stages.geometry import project_points
+from stages.geometry import detect_segments, project_points, vertical_segments
 
 from . import regions as R
 
@@ -313,6 +317,12 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         pw = R.to_work(person.astype(np.uint8), s, nearest=True).astype(bool)
         regions = [(m & ~pw, sc, t) for m, sc, t in regions if (m & ~pw).sum() > 0.5 * m.sum()]
     grown = [(R.grow_region(work, m, floor), sc, t) for m, sc, t in regions]
+    # one object cut in two by a thin part (a stool's pole)
+    joined, groups = R.join_bridged([m for m, _, _ in grown], work)
+    if len(joined) < len(grown):
+        log.info("regions: %d joined across a thin part of their colour into %d",
+                 sum(len(g) for g in groups if len(g) > 1), sum(len(g) > 1 for g in groups))
+    grown = [(m, max(grown[k][1] for k in g), any(grown[k][2] for k in g)) for m, g in zip(joined, groups)]
     grown, left_out = split_walls(grown, fdepth, Ks, M)
     log.info("regions: %d standing on the floor%s", len(grown),
              f" ({len(left_out)} left out: walls taller than {WALL_HEIGHT_M} m or floor patches lower than "
@@ -340,13 +350,26 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
     names = cfg.get("detectors", list(DEFAULT_DETECTORS))
     thresholds = {**DEFAULT_THRESHOLDS, **(cfg.get("detector_thresholds") or {})}
     dets = _learned(img, names, thresholds, log)
-    det_masks = [R.box_mask(work, np.asarray(d.box) * s, floor) for d in dets]
+    segments = detect_segments(work, min_length=R.FLOOR_LINE_MIN_FRAC * np.hypot(h, w))
+    boxes = [np.asarray(d.box, np.float64) * s for d in dets]
+    vertical = vertical_segments(segments, Ks, M)
+    # a detection the floor grew over (its colours): upright edges inside say it stands
+    hid = [R.floor_hides(b, floor, segments, vertical) for b in boxes]
+    det_masks = [R.box_mask(work, b, floor, trust_floor=not hd) for b, hd in zip(boxes, hid)]
+    floor_hid = []
+    for d, b, hd, dm in zip(dets, boxes, hid, det_masks):
+        if hd and dm.any():
+            floor &= ~dm
+            floor_hid.append({"label": d.label, "box": [int(round(v)) for v in d.box]})
+    if floor_hid:
+        log.info("floor: it had grown over %d detected object(s) with upright edges (%s); those are cut out of it",
+                 len(floor_hid), ", ".join(o["label"] for o in floor_hid))
     objs = merge(grown, dets, det_masks)
     # regions no detector named: a dark patch of a textured floor, whose lines run on through it?
     alone = [o for o in objs if o["sources"] == ["regions"]]
     floor_lines = []
     if alone:
-        tests = R.floor_lines_test(work, floor, [o["mask"] for o in alone])
+        tests = R.floor_lines_test(work, floor, [o["mask"] for o in alone], segments)
         for o, t in zip(alone, tests):
             floor_lines.append({"box": [int(round(v / s)) for v in _box(o["mask"])], **t})
         drop = {id(o) for o, t in zip(alone, tests) if t["verdict"] == "floor"}
@@ -382,7 +405,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         rec = {"image": what, "width": W, "height": H, "objects": records, "n_objects": len(records),
                "floor_mask": "floor.png", "structure": structure, "floor_lines": floor_lines,
                "floor": {"fraction": finfo.get("fraction", 0.0), "seeds": finfo["seeds"], "reach_m": finfo["reach_m"],
-                         "seed_source": finfo["seed_source"], "far_edge": einfo},
+                         "seed_source": finfo["seed_source"], "far_edge": einfo, "hid": floor_hid},
                "detectors": list(names), "detector_thresholds": {k: thresholds[k] for k in names if k in thresholds},
                "seconds": round(time.perf_counter() - t0, 2),
                "meta": {"producer": PRODUCER, "camera": str(camera_json), "motion": str(motion_npz)}}
