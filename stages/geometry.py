@@ -37,6 +37,8 @@ VP_RANSAC_ITERS = 2000
 #: A segment supports a vanishing point when the line from its midpoint to the VP passes this
 #: close (pixels) to the segment's end point.
 VP_INLIER_PX = 1.5
+#: ... and, tried first, within this angle of the direction to it (deg; see estimate_focal_from_vps).
+VP_INLIER_DEG = 0.5
 #: Plausible horizontal field of view (degrees) of a focal length from vanishing points.
 VP_FOV_RANGE_DEG = (20.0, 120.0)
 #: Each of at least two vanishing directions needs this many supporting segments.
@@ -214,7 +216,7 @@ def _rotvec_to_matrix(r: np.ndarray) -> np.ndarray:
 
 def estimate_focal_from_vps(segments: np.ndarray, width: int, height: int, *,
                             iters: int = VP_RANSAC_ITERS, inlier_px: float = VP_INLIER_PX,
-                            seed: int = 0) -> dict:
+                            inlier_deg: float | None = None, seed: int = 0) -> dict:
     """Focal length (px) from three orthogonal (Manhattan) vanishing directions.
 
     Square pixels and the principal point c at the image centre. RANSAC: two random segment
@@ -222,6 +224,12 @@ def estimate_focal_from_vps(segments: np.ndarray, width: int, height: int, *,
     ``f^2 = -(v1 - c) . (v2 - c)``; the hypothesis (f, and the rotation [d1, d2, d1 x d2]) is
     scored by the total length of segments pointing at one of its three vanishing points. The
     best one is refined by least squares (f and the rotation, robust loss) on its inliers.
+
+    ``inlier_deg``: a segment also has to point at its VP within this angle (the residual is
+    then the larger of the distance over ``inlier_px`` and the angle's tangent over
+    ``tan(inlier_deg)``). The distance alone admits a short segment far off in angle (1.5 px at a
+    9 px half-length is 10 deg), and a textured picture's many short edges bias f by several per
+    cent; the angle keeps them out, at the price of fewer inliers where lines are few.
 
     Returns a dict: ``ok`` (bool), ``reason`` (why not, or None), ``f`` (px or None),
     ``f_rel_std``, ``fov_deg``, ``rotation`` (3x3: columns the room's directions in the camera
@@ -245,6 +253,16 @@ def estimate_focal_from_vps(segments: np.ndarray, width: int, height: int, *,
     length = np.linalg.norm(p2 - p1, axis=1)
     lines = _homog_lines(p1, p2)
     thr = inlier_px / s
+    if inlier_deg is None:
+        def resid(v, m, e):
+            return _vp_residuals(v, m, e)
+    else:
+        dist_thr, tan_tol = thr, math.tan(math.radians(inlier_deg))
+
+        def resid(v, m, e):
+            r = _vp_residuals(v, m, e)
+            return np.maximum(r / dist_thr, r / np.maximum(np.linalg.norm(e - m, axis=1), 1e-12) / tan_tol)
+        thr = 1.0
     fmin = focal_from_fov(VP_FOV_RANGE_DEG[1], width) / s
     fmax = focal_from_fov(VP_FOV_RANGE_DEG[0], width) / s
 
@@ -274,7 +292,7 @@ def estimate_focal_from_vps(segments: np.ndarray, width: int, height: int, *,
     vps = dirs * np.stack([fh, fh, np.ones_like(fh)], 1)[:, None, :]  # K d, normalised coords
     best_score, best = -1.0, 0
     for start in range(0, len(vps), 256):
-        r = _vp_residuals(vps[start:start + 256], mid, p2)          # (h, 3, N)
+        r = resid(vps[start:start + 256], mid, p2)                  # (h, 3, N)
         inl = r.min(1) < thr
         score = (inl * length).sum(1)
         i = int(np.argmax(score))
@@ -297,7 +315,7 @@ def estimate_focal_from_vps(segments: np.ndarray, width: int, height: int, *,
     res = None
     for _ in range(3):
         V, R, f = vps_of(x)
-        r = _vp_residuals(V, mid, p2)                             # (3, N)
+        r = resid(V, mid, p2)                                     # (3, N)
         labels = np.where(r.min(0) < 2 * thr, r.argmin(0), -1)
         use = labels >= 0
         if use.sum() < 2 * VP_MIN_SEGMENTS_PER_VP:
@@ -306,13 +324,13 @@ def estimate_focal_from_vps(segments: np.ndarray, width: int, height: int, *,
 
         def fun(params, lab=lab, m_=m_, e_=e_, w_=w_):
             V, _, _ = vps_of(params)
-            rr = _vp_residuals(V, m_, e_)
+            rr = resid(V, m_, e_)
             return w_ * rr[lab, np.arange(len(lab))]
 
         res = least_squares(fun, x, loss="soft_l1", f_scale=thr, x_scale="jac")
         x = res.x
     V, R, f = vps_of(x)
-    r = _vp_residuals(V, mid, p2)
+    r = resid(V, mid, p2)
     labels = np.where(r.min(0) < thr, r.argmin(0), -1)
     counts = [int((labels == i).sum()) for i in range(3)]
     out.update(labels=labels, n_inliers=counts, rotation=R.tolist())

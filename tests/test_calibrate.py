@@ -220,6 +220,33 @@ def test_vanishing_points_recover_the_focal_length():
         assert max(abs(Rt[:, k] @ true_dir) for k in range(3)) > math.cos(math.radians(2))
 
 
+def test_vanishing_points_can_hold_segments_to_their_direction():
+    """Short texture edges a few degrees off a vanishing point pass the distance test (1.5 px at
+    a 6 px half-length is 14 deg) and pull the fit; with ``inlier_deg`` they are no inliers,
+    while the room's own lines still are and f stays right."""
+    img = render_room()
+    seg = geo.detect_segments(img)
+    rng = np.random.default_rng(0)
+    vps = [K_TRUE @ (CAM_R @ e) for e in np.eye(3)]
+    extra = []
+    for k in range(60):
+        v = vps[k % 3]
+        p = rng.uniform([40, 40], [W - 40, H - 40])
+        t = v[:2] / v[2] - p if abs(v[2]) > 1e-9 else v[:2]
+        a = math.atan2(t[1], t[0]) + math.radians(5.0)
+        d = 6.0 * np.array([math.cos(a), math.sin(a)])
+        extra.append([*(p - d), *(p + d)])
+    allseg = np.vstack([seg, extra])
+    loose = geo.estimate_focal_from_vps(allseg, W, H)
+    tight = geo.estimate_focal_from_vps(allseg, W, H, inlier_deg=0.5)
+    assert loose["ok"] and tight["ok"], (loose["reason"], tight["reason"])
+    n = len(seg)
+    assert (np.asarray(loose["labels"][n:]) >= 0).sum() > 40
+    assert (np.asarray(tight["labels"][n:]) >= 0).sum() <= 3
+    assert (np.asarray(tight["labels"][:n]) >= 0).mean() > 0.5
+    assert tight["f"] == pytest.approx(F, rel=0.02)
+
+
 def test_vertical_vanishing_direction_is_the_world_up():
     up_true = CAM_R @ np.array([0, 0, 1.0])
     d = geo.vertical_vanishing_direction(render_room(), K_TRUE)

@@ -84,14 +84,30 @@ def load_calibration(path) -> dict:
 
 
 def _vp_calibrate(frames, masks, width: int, height: int) -> dict:
-    """Focal length from vanishing points on a few frames; diagnostics for intrinsics.json."""
-    runs = []
-    ok_runs = []
+    """Focal length from vanishing points on a few frames; diagnostics for intrinsics.json.
+
+    First with the segments held to their vanishing point in angle too (``VP_INLIER_DEG``): on
+    the rendered clips of static cameras that takes the focal length from 1.7-3.7% off to within
+    0.4%. Where its runs do not agree (moving cameras: blur, fewer long lines) the distance test
+    alone decides, as before (``inliers`` says which)."""
+    segs = []
     for fi, img in frames:
         m = masks.get(fi) if masks else None
-        seg = geo.detect_segments(img, mask=m)
+        segs.append((fi, geo.detect_segments(img, mask=m)))
+    diag = _vp_runs(segs, width, height, geo.VP_INLIER_DEG)
+    if not diag["accepted"]:
+        first = diag
+        diag = _vp_runs(segs, width, height, None)
+        diag["angle_test"] = {"runs": first["runs"], "reason": first["reason"]}
+    return diag
+
+
+def _vp_runs(segs, width: int, height: int, inlier_deg: float | None) -> dict:
+    runs = []
+    ok_runs = []
+    for fi, seg in segs:
         for seed in range(VP_RANSAC_RUNS):
-            r = geo.estimate_focal_from_vps(seg, width, height, seed=seed)
+            r = geo.estimate_focal_from_vps(seg, width, height, seed=seed, inlier_deg=inlier_deg)
             runs.append({"frame": fi, "seed": seed, "ok": r["ok"], "f": r["f"],
                          "f_hypothesis": r["f_hypothesis"], "f_rel_std": r["f_rel_std"],
                          "n_inliers": r["n_inliers"], "n_segments": r["n_segments"],
@@ -99,9 +115,10 @@ def _vp_calibrate(frames, masks, width: int, height: int) -> dict:
             if r["ok"]:
                 ok_runs.append((fi, r, seg))
     fs = np.array([r["f"] for r in runs if r["ok"]], dtype=np.float64)
-    diag = {"frames": [fi for fi, _ in frames], "runs": runs, "f": None, "rel_spread": None,
-            "accepted": False, "reason": None,
+    diag = {"frames": [fi for fi, _ in segs], "runs": runs, "f": None, "rel_spread": None,
+            "accepted": False, "reason": None, "inliers": "distance" if inlier_deg is None else "distance and angle",
             "constants": {"VP_RANSAC_ITERS": geo.VP_RANSAC_ITERS, "VP_INLIER_PX": geo.VP_INLIER_PX,
+                          "VP_INLIER_DEG": inlier_deg,
                           "VP_FOV_RANGE_DEG": list(geo.VP_FOV_RANGE_DEG),
                           "VP_MAX_REL_STD": geo.VP_MAX_REL_STD, "VP_MIN_RUNS": VP_MIN_RUNS,
                           "VP_MAX_REL_SPREAD": VP_MAX_REL_SPREAD}}
