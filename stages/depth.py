@@ -47,6 +47,8 @@ from stages.detect import regions as R
 
 PRODUCER = "stages.depth"
 SOURCE_CODES = {"unknown": 0, "floor": 1, "object": 2, "person": 3, "sfm": 4, "learned": 5}
+CONTACT_STEP_FRAC = 0.15    # a column ending this much of the mask's height above its neighbours' ...
+CONTACT_WINDOW_FRAC = 0.15  # ... lowest within this fraction of the mask's width does not reach the floor
 PROBE_FRAMES = 60          # frames of the raw motion used by the person probe
 PROBE_VERTICES = 800       # body vertices per frame it projects
 PROBE_MIN_VOTES = 20       # pixel-frames an object needs before the probe moves it
@@ -57,12 +59,41 @@ IMAGENET_STD = np.array([0.229, 0.224, 0.225], np.float32)
 # ------------------------------------------------------------------------------------ geometry
 def floor_contacts(mask: np.ndarray, fdepth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(columns, rows, floor depth) of where an object stands: the floor just below the lowest
-    mask pixel of each of its columns (columns whose floor is unknown are left out)."""
+    mask pixel of each of its columns (columns whose floor is unknown are left out).
+
+    A column whose lowest pixel ends well above its neighbours' (more than ``CONTACT_STEP_FRAC``
+    of the mask's height above the lowest within ``CONTACT_WINDOW_FRAC`` of its width on either
+    side) does not reach the floor: a strip of a cabinet's top seen past its front corner, cast
+    onto the floor, lands a metre behind it. It takes the contact line of the nearby columns
+    that do, carried on."""
     H, W = mask.shape
     cols = np.nonzero(mask.any(0))[0]
+    if not len(cols):
+        return cols, cols, np.zeros(0)
     bottom = H - 1 - np.argmax(mask[::-1, cols], axis=0)
+    rows_m = np.nonzero(mask.any(1))[0]
+    step = max(3.0, CONTACT_STEP_FRAC * (rows_m[-1] - rows_m[0] + 1))
+    win = max(2, int(round(CONTACT_WINDOW_FRAC * (cols[-1] - cols[0] + 1))))
+    full = np.full(W, -1)
+    full[cols] = bottom
+    pad = np.concatenate([np.full(win, -1), full, np.full(win, -1)])
+    lowest = np.lib.stride_tricks.sliding_window_view(pad, 2 * win + 1).max(1)[cols]
+    reach = bottom >= lowest - step
+    if reach.any() and not reach.all():
+        # the contact line of the nearby columns that reach the floor, carried on (a line fitted
+        # to their bottoms within three windows), so a face's slope in the picture is kept
+        src, sb = cols[reach], bottom[reach].astype(np.float64)
+        bottom = bottom.astype(np.float64)
+        for i in np.flatnonzero(~reach):
+            near = np.abs(src - cols[i]) <= 3 * win
+            if near.sum() >= 2 and np.ptp(src[near]) > 0:
+                a, b = np.polyfit(src[near], sb[near], 1)
+                bottom[i] = a * cols[i] + b
+            else:
+                bottom[i] = sb[np.abs(src - cols[i]).argmin()]
+        bottom = np.clip(np.round(bottom), 0, H - 1).astype(int)
     rows = np.minimum(bottom + 1, H - 1)
-    d = fdepth[rows, cols] if len(cols) else np.zeros(0)
+    d = fdepth[rows, cols]
     ok = np.isfinite(d)
     return cols[ok], rows[ok], d[ok]
 

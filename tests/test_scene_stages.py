@@ -450,3 +450,24 @@ def test_upright_edges_inside_a_detection_the_floor_grew_over():
     off = floor.copy()
     off[80:180, 40:110] = False                     # the floor mask did not grow over it
     assert not R.floor_hides(box, off, segs, vert)
+
+
+def test_a_column_that_ends_above_its_neighbours_takes_their_contact_line():
+    """A cabinet's mask: its front face (bottom edge sloping across the picture) and, at its left,
+    a strip of its top seen past the corner, ending 60 px above the face's bottom. Cast onto the
+    floor that strip would stand far behind the cabinet; it carries on the face's contact line."""
+    H, W = 240, 320
+    mask = np.zeros((H, W), bool)
+    cols = np.arange(110, 200)
+    bottom = (200 - 0.2 * (cols - 110)).astype(int)      # the face's bottom edge, sloping
+    for c, b in zip(cols, bottom):
+        mask[120:b, c] = True
+    mask[110:135, 100:110] = True                         # the strip: its lowest pixel at row 134
+    fdepth = np.where(np.arange(H)[:, None] > 100, 500.0 / np.maximum(np.arange(H)[:, None] - 100, 1), np.nan) \
+        * np.ones((1, W))
+    c, r, d = depth.floor_contacts(mask, fdepth)
+    strip = c < 110
+    assert strip.sum() == 10 and (~strip).sum() == len(cols)
+    assert (r[~strip] == bottom).all()                     # the face's own contacts unchanged
+    assert np.all(np.abs(r[strip] - (200 - 0.2 * (c[strip] - 110)).round()) <= 1)   # the line, carried on
+    assert d[strip].max() < 1.1 * d[~strip].max()          # not a metre behind
