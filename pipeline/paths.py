@@ -52,6 +52,7 @@ _ARTIFACTS: dict[str, tuple[str, str | None]] = {
     "segment_json": ("segment", "segment.json"),
     "person_masks_dir": ("segment", "person"),
     "background": ("segment", "background.jpg"),
+    "background_unseen": ("segment", "background_unseen.png"),
     "segment_overlay": ("segment", "overlay.jpg"),
     "intrinsics_json": ("camera", "intrinsics.json"),
     "camera_json": ("camera", "camera.json"),
@@ -86,6 +87,11 @@ _ARTIFACTS: dict[str, tuple[str, str | None]] = {
     "viewer_html": ("eval", "viewer.html"),
     "hsi_glb": ("eval", "scene_motion.glb"),
 }
+
+
+#: The file name of the plate's never-seen mask inside ``segment/`` (the stages that take the
+#: segment folder itself, not a Layout, use it).
+BACKGROUND_UNSEEN = _ARTIFACTS["background_unseen"][1]
 
 
 def _check_name(video: str) -> str:
@@ -151,6 +157,10 @@ class Layout:
     def background(self, video: str) -> Path:
         """``segment/background.jpg``: the background plate (static camera)."""
         return self._artifact("background", video)
+
+    def background_unseen(self, video: str) -> Path:
+        """``segment/background_unseen.png``: the plate's pixels never seen free (255), inpainted."""
+        return self._artifact("background_unseen", video)
 
     def segment_overlay(self, video: str) -> Path:
         """``segment/overlay.jpg``: masks over frames, a contact sheet."""

@@ -33,7 +33,7 @@ track when it is above 1.
 Background plate: for at most ``PLATE_FRAMES`` evenly spaced frames, the per-pixel, per-channel
 median of the values where the (further dilated) mask is free; pixels never free are filled by
 inpainting (``cv2.INPAINT_TELEA``); ``background.coverage`` is the fraction of pixels seen free at
-least once. A plate frame in which the masks miss the main person (:func:`hide_missed_person`) is
+least once, and ``background_unseen.png`` marks the others. A plate frame in which the masks miss the main person (:func:`hide_missed_person`) is
 not free near that person's boxes in the frames around it (``background.frames_missing_person``):
 on a rendered clip the masks missed an unclothed body for its first 15 frames, while it stood
 still, and the plate showed it. The camera is assumed static here (the calibrate stage decides later whether it is).
@@ -44,7 +44,7 @@ still, and the plate showed it. The camera is assumed static here (the calibrate
      "mean_area", "total_area", "bbox_per_frame": [[x0, y0, x1, y1], ...] (one per entry of
      frames)}], "main_track": id | null, "main_bbox": [[x0, y0, x1, y1] | null per frame],
      "n_people", "people_rule", "method", "threshold", "dilate_px", "background": {"method",
-     "coverage", "frames_used", "frames_missing_person"}, "meta": {...}}
+     "coverage", "frames_used", "frames_missing_person", "unseen_mask"}, "meta": {...}}
 
 Areas are in pixels; boxes in pixels of the frames, ``x1``/``y1`` exclusive.
 """
@@ -62,7 +62,7 @@ import numpy as np
 from pipeline.config import load_config
 from pipeline.formats import read_video_json
 from pipeline.logging import get_logger, progress
-from pipeline.paths import frame_name
+from pipeline.paths import BACKGROUND_UNSEEN, frame_name
 from scenemi import __version__
 from scenemi.errors import InputError
 from scenemi.core.io.atomic import discard_dir, publish_dir, temp_dir_for, write_json
@@ -426,6 +426,9 @@ def run(video_json: str | os.PathLike, out_dir: str | os.PathLike, cfg: dict | N
             plate = cv2.inpaint(plate, (~covered).astype(np.uint8) * 255, 5, cv2.INPAINT_TELEA)
         if not cv2.imwrite(str(tmp / "background.jpg"), plate, [cv2.IMWRITE_JPEG_QUALITY, 95]):
             raise OSError(f"{tmp}: could not write background.jpg")
+        # what the plate never saw (inpainted): the detect stage finds no object there
+        if not cv2.imwrite(str(tmp / BACKGROUND_UNSEEN), (~covered).astype(np.uint8) * 255, png):
+            raise OSError(f"{tmp}: could not write {BACKGROUND_UNSEEN}")
         del plate_frames, plate_free
 
         _overlay(tmp, frames_dir, n, main_bbox, tracks, main_id, W, H)
@@ -447,7 +450,7 @@ def run(video_json: str | os.PathLike, out_dir: str | os.PathLike, cfg: dict | N
             "background": {"method": "temporal median of person-free pixels (static camera assumed), "
                                      "inpainted where never free",
                            "coverage": round(coverage, 6), "frames_used": [int(i) for i in plate_idx],
-                           "frames_missing_person": missed,
+                           "frames_missing_person": missed, "unseen_mask": BACKGROUND_UNSEEN,
                            "mask_dilate_px": plate_radius},
             "meta": {"producer": PRODUCER, "version": __version__, "units": "pixels",
                      "link": {"iou": LINK_IOU, "max_gap": MAX_GAP, "stride": ds},

@@ -52,6 +52,21 @@ def test_detect_finds_the_floor_and_every_box(room):
     assert (room["tmp"] / "detect" / "overlay.jpg").stat().st_size > 1000
 
 
+def test_detect_leaves_out_an_object_on_pixels_the_plate_never_saw(tmp_path, room):
+    """A person who never moved away leaves an inpainted smear in the plate; an object found
+    mostly there (here: one of the boxes, marked never seen) is not an object of the room."""
+    from pipeline.paths import BACKGROUND_UNSEEN
+
+    r = F.room(tmp_path)
+    box = room["label"] == 2
+    cv2.imwrite(str(r["segment"] / BACKGROUND_UNSEEN), box.astype(np.uint8) * 255)
+    rec = detect.run(r["segment"], r["camera_json"], r["motion_npz"], tmp_path / "detect", {"detectors": []})
+    assert rec["n_objects"] == len(F.BOXES) - 1
+    assert len(rec["unseen_dropped"]) == 1 and rec["unseen_dropped"][0]["unseen"] > 0.9
+    kept = cv2.imread(str(tmp_path / "detect" / rec["objects"][0]["mask"]), 0) > 127
+    assert _iou(kept, room["label"] == 3) > 0.9
+
+
 def test_detect_on_an_empty_room_says_floor_only(tmp_path, caplog):
     r = F.room(tmp_path, boxes=())
     with caplog.at_level(logging.WARNING):

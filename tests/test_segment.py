@@ -74,6 +74,10 @@ def test_background_plate_and_overlay_written(segmented):
     assert bg is not None and bg.shape == (512, 512, 3)
     # a static clip: the person is never away, so their pixels are inpainted, coverage < 1
     assert 0.1 < rec["background"]["coverage"] < 0.9
+    # ... and the mask of those pixels says where
+    unseen = cv2.imread(str(out / rec["background"]["unseen_mask"]), cv2.IMREAD_GRAYSCALE)
+    assert unseen is not None and unseen.shape == (512, 512)
+    assert (unseen > 127).mean() == pytest.approx(1 - rec["background"]["coverage"], abs=1e-3)
     ov = cv2.imread(str(out / "overlay.jpg"))
     assert ov is not None and ov.shape[0] > 100
     # nothing temporary is left next to the output

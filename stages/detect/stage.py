@@ -6,7 +6,8 @@ Output folder ``out_dir`` (``<results>/<video>/detect/``), published atomically:
                          "label_source", "score", "box", "mask", "mask_area", "sources",
                          "touches_frame"}], "floor_mask", "n_objects", "floor": {...},
                          "structure": null or [{"box", "verdict", "why", "parallax", "wall"}],
-                         "floor_lines": [{"box", "inner_px", "continued_px", "verdict"}], "meta"}
+                         "floor_lines": [{"box", "inner_px", "continued_px", "verdict"}],
+                         "unseen_dropped": [{"label", "box", "unseen"}], "meta"}
     masks/obj00.png     one 8-bit mask per object (255 = object), full image size
     floor.png           the floor's mask
     overlay.jpg         the image with the floor tinted and each object outlined and labelled
@@ -36,6 +37,10 @@ Sources (:mod:`stages.detect.regions` for the first):
    colours), GrabCut runs there without the floor and the mask is cut out of the floor
    (``floor.hid``).
 
+An object whose mask lies mostly (``UNSEEN_MAX_FRAC``) on pixels the static camera's plate never
+saw (the segment stage's ``background_unseen.png``: a person who never moved away, inpainted) is
+left out (``unseen_dropped``): what stands there was not seen, only smeared in.
+
 Masks are those of the working copy (640 px), scaled back.
 """
 from __future__ import annotations
@@ -49,6 +54,7 @@ import cv2
 import numpy as np
 
 from pipeline.formats import read_camera_json
+from pipeline.paths import BACKGROUND_UNSEEN
 from pipeline.logging import get_logger
 from scenemi.core.io.atomic import publish_dir, temp_dir_for, write_json
 from scenemi.errors import InputError
@@ -66,6 +72,7 @@ DROP_LABELS = ("person",)
 WALL_HEIGHT_M = 2.4      # a region standing taller than this is a wall, not furniture
 WALL_CUT_HEIGHT_M = 1.8  # ... or this tall where the picture's top edge cuts it
 FLAT_HEIGHT_M = 0.1      # a region lower than this is floor to a walking body (a rug, a shadow)
+UNSEEN_MAX_FRAC = 0.5    # an object with this much of its mask there is the inpainting's, not seen
 
 
 def _read_image(path: Path) -> np.ndarray:
@@ -86,6 +93,18 @@ def _image_and_camera(segment_dir: Path, frames_dir: Path | None, cam: dict):
     img = _read_image(frames_dir / "000000.jpg")
     pm = cv2.imread(str(segment_dir / "person" / "000000.png"), cv2.IMREAD_GRAYSCALE)
     return img, (None if pm is None else pm > 127), M[0], "frame 0"
+
+
+def _unseen(segment_dir: Path, what: str, w: int, h: int, s: float) -> np.ndarray | None:
+    """The background plate's never-seen pixels at working size (None: a moving camera's frame,
+    or a segment folder from before the mask was written)."""
+    if what != "background":
+        return None
+    path = segment_dir / BACKGROUND_UNSEEN
+    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) if path.is_file() else None
+    if m is None:
+        return None
+    return cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST) > 127
 
 
 def _load_motion_contacts(motion_npz):
@@ -365,6 +384,22 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         log.info("floor: it had grown over %d detected object(s) with upright edges (%s); those are cut out of it",
                  len(floor_hid), ", ".join(o["label"] for o in floor_hid))
     objs = merge(grown, dets, det_masks)
+    # the plate's inpainted pixels (a person who never moved away): no object is seen there
+    unseen = _unseen(segment_dir, what, w, h, s)
+    unseen_dropped = []
+    if unseen is not None and objs:
+        keep = []
+        for o in objs:
+            frac = float(unseen[o["mask"]].mean()) if o["mask"].any() else 0.0
+            if frac >= UNSEEN_MAX_FRAC:
+                unseen_dropped.append({"label": o["label"], "box": [int(round(v / s)) for v in _box(o["mask"])],
+                                       "unseen": round(frac, 3)})
+            else:
+                keep.append(o)
+        if unseen_dropped:
+            log.info("%d object(s) lie mostly where the plate never saw the room (inpainted): left out",
+                     len(unseen_dropped))
+        objs = keep
     # regions no detector named: a dark patch of a textured floor, whose lines run on through it?
     alone = [o for o in objs if o["sources"] == ["regions"]]
     floor_lines = []
@@ -404,6 +439,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
                     [cv2.IMWRITE_JPEG_QUALITY, 88])
         rec = {"image": what, "width": W, "height": H, "objects": records, "n_objects": len(records),
                "floor_mask": "floor.png", "structure": structure, "floor_lines": floor_lines,
+               "unseen_dropped": unseen_dropped,
                "floor": {"fraction": finfo.get("fraction", 0.0), "seeds": finfo["seeds"], "reach_m": finfo["reach_m"],
                          "seed_source": finfo["seed_source"], "far_edge": einfo, "hid": floor_hid},
                "detectors": list(names), "detector_thresholds": {k: thresholds[k] for k in names if k in thresholds},
