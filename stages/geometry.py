@@ -206,6 +206,12 @@ def _vp_residuals(vps: np.ndarray, mid: np.ndarray, end: np.ndarray) -> np.ndarr
     return num / np.maximum(den, 1e-12)
 
 
+def _vp_sin(vps: np.ndarray, mid: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Sine of the angle between each segment and the direction from its midpoint to each VP
+    (:func:`_vp_residuals` over the half-length; same shapes)."""
+    return _vp_residuals(vps, mid, end) / np.maximum(np.linalg.norm(end - mid, axis=1), 1e-12)
+
+
 def _rotvec_to_matrix(r: np.ndarray) -> np.ndarray:
     return cv2.Rodrigues(np.asarray(r, dtype=np.float64).reshape(3, 1))[0]
 
@@ -254,14 +260,12 @@ def estimate_focal_from_vps(segments: np.ndarray, width: int, height: int, *,
     lines = _homog_lines(p1, p2)
     thr = inlier_px / s
     if inlier_deg is None:
-        def resid(v, m, e):
-            return _vp_residuals(v, m, e)
+        resid = _vp_residuals
     else:
         dist_thr, tan_tol = thr, math.tan(math.radians(inlier_deg))
 
         def resid(v, m, e):
-            r = _vp_residuals(v, m, e)
-            return np.maximum(r / dist_thr, r / np.maximum(np.linalg.norm(e - m, axis=1), 1e-12) / tan_tol)
+            return np.maximum(_vp_residuals(v, m, e) / dist_thr, _vp_sin(v, m, e) / tan_tol)
         thr = 1.0
     fmin = focal_from_fov(VP_FOV_RANGE_DEG[1], width) / s
     fmax = focal_from_fov(VP_FOV_RANGE_DEG[0], width) / s
@@ -900,10 +904,7 @@ def vertical_segments(segments: np.ndarray, K: np.ndarray, cam2world: np.ndarray
         return np.zeros(0, bool)
     vp = np.asarray(K, np.float64) @ (np.asarray(cam2world, np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0]))
     mid = 0.5 * (seg[:, :2] + seg[:, 2:])
-    d = _unit(seg[:, 2:] - seg[:, :2])
-    # towards the vanishing point from the segment's middle (a direction when it lies at infinity)
-    t = _unit(vp[:2][None] - mid * vp[2]) if abs(vp[2]) > 1e-12 else np.broadcast_to(_unit(vp[:2]), d.shape)
-    return np.abs(np.sum(d * t, axis=1)) >= math.cos(math.radians(tol_deg))
+    return _vp_sin(vp[None], mid, seg[:, 2:])[0] <= math.sin(math.radians(tol_deg))
 
 
 def scale_intrinsics(K, from_size, to_size) -> np.ndarray:

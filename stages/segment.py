@@ -33,10 +33,11 @@ track when it is above 1.
 Background plate: for at most ``PLATE_FRAMES`` evenly spaced frames, the per-pixel, per-channel
 median of the values where the (further dilated) mask is free; pixels never free are filled by
 inpainting (``cv2.INPAINT_TELEA``); ``background.coverage`` is the fraction of pixels seen free at
-least once, and ``background_unseen.png`` marks the others. A plate frame in which the masks miss the main person (:func:`hide_missed_person`) is
-not free near that person's boxes in the frames around it (``background.frames_missing_person``):
-on a rendered clip the masks missed an unclothed body for its first 15 frames, while it stood
-still, and the plate showed it. The camera is assumed static here (the calibrate stage decides later whether it is).
+least once, and ``background_unseen.png`` marks the others. A plate frame in which the masks
+miss the main person (:func:`hide_missed_person`) is not free near that person's boxes in the
+frames around it (``background.frames_missing_person``): on a rendered clip the masks missed an
+unclothed body for its first 15 frames, while it stood still, and the plate showed it. The
+camera is assumed static here (the calibrate stage decides later whether it is).
 
 ``segment.json``::
 
@@ -422,12 +423,13 @@ def run(video_json: str | os.PathLike, out_dir: str | os.PathLike, cfg: dict | N
                      "near its boxes in the frames around them are not used", len(missed), len(plate_idx))
         plate, covered = temporal_median(plate_frames, plate_free)
         coverage = float(covered.mean())
+        unseen = (~covered).astype(np.uint8) * 255
         if not covered.all():
-            plate = cv2.inpaint(plate, (~covered).astype(np.uint8) * 255, 5, cv2.INPAINT_TELEA)
+            plate = cv2.inpaint(plate, unseen, 5, cv2.INPAINT_TELEA)
         if not cv2.imwrite(str(tmp / "background.jpg"), plate, [cv2.IMWRITE_JPEG_QUALITY, 95]):
             raise OSError(f"{tmp}: could not write background.jpg")
         # what the plate never saw (inpainted): the detect stage finds no object there
-        if not cv2.imwrite(str(tmp / BACKGROUND_UNSEEN), (~covered).astype(np.uint8) * 255, png):
+        if not cv2.imwrite(str(tmp / BACKGROUND_UNSEEN), unseen, png):
             raise OSError(f"{tmp}: could not write {BACKGROUND_UNSEEN}")
         del plate_frames, plate_free
 

@@ -419,7 +419,7 @@ def join_bridged(masks: list[np.ndarray], image_rgb: np.ndarray) -> tuple[list[n
                     continue
                 y0, y1 = yi[-1] - 1, yj[0] + 2
                 like = np.zeros(masks[i].shape, bool)
-                like[y0:y1, lo:hi + 1] = _lab_distance(lab[y0:y1, lo:hi + 1].astype(np.float64), 0.5 * (ci + cj)) < BRIDGE_DELTA
+                like[y0:y1, lo:hi + 1] = _lab_distance(lab[y0:y1, lo:hi + 1], 0.5 * (ci + cj)) < BRIDGE_DELTA
                 both = like | masks[i] | masks[j]
                 n, comp = cv2.connectedComponents(both.astype(np.uint8), connectivity=8)
                 shared = np.intersect1d(np.unique(comp[masks[i]]), np.unique(comp[masks[j]]))
@@ -453,13 +453,12 @@ def floor_lines_test(image_rgb: np.ndarray, floor: np.ndarray, masks: list[np.nd
         segments = detect_segments(image_rgb, min_length=FLOOR_LINE_MIN_FRAC * np.hypot(H, W))
     seg = np.asarray(segments, np.float64).reshape(-1, 4)
     pts = _sample_points(seg) if len(seg) else np.zeros((0, 2, 2))
-    on_floor = _fraction_on(floor, pts) >= FLOOR_LINE_ON_FLOOR if len(seg) else np.zeros(0, bool)
-    F = seg[on_floor]
+    floor_frac = _fraction_on(floor, pts) if len(seg) else np.zeros(0)
+    F = seg[floor_frac >= FLOOR_LINE_ON_FLOOR]
     fdir = F[:, 2:] - F[:, :2]
     fdir /= np.maximum(np.linalg.norm(fdir, axis=1, keepdims=True), 1e-9)
     cos_tol = np.cos(np.radians(FLOOR_LINE_TOL_DEG))
     out = []
-    floor_frac = _fraction_on(floor, pts) if len(seg) else np.zeros(0)
     for m in masks:
         er = cv2.erode(m.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
         in_frac = _fraction_on(er, pts) if len(seg) else np.zeros(0)

@@ -95,7 +95,7 @@ def _image_and_camera(segment_dir: Path, frames_dir: Path | None, cam: dict):
     return img, (None if pm is None else pm > 127), M[0], "frame 0"
 
 
-def _unseen(segment_dir: Path, what: str, w: int, h: int, s: float) -> np.ndarray | None:
+def _unseen(segment_dir: Path, what: str, w: int, h: int) -> np.ndarray | None:
     """The background plate's never-seen pixels at working size (None: a moving camera's frame,
     or a segment folder from before the mask was written)."""
     if what != "background":
@@ -385,7 +385,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
                  len(floor_hid), ", ".join(o["label"] for o in floor_hid))
     objs = merge(grown, dets, det_masks)
     # the plate's inpainted pixels (a person who never moved away): no object is seen there
-    unseen = _unseen(segment_dir, what, w, h, s)
+    unseen = _unseen(segment_dir, what, w, h)
     unseen_dropped = []
     if unseen is not None and objs:
         keep = []
