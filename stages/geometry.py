@@ -147,7 +147,8 @@ def detect_segments(image, mask=None, min_length: float | None = None,
                     max_count: int = SEGMENT_MAX_COUNT) -> np.ndarray:
     """Line segments ``(N, 4)`` ``x1, y1, x2, y2`` (pixels), longest first.
 
-    OpenCV-contrib's FastLineDetector (LSD when ximgproc is missing). ``mask`` (uint8, non-zero
+    OpenCV-contrib's FastLineDetector (LSD when ximgproc is missing) on a grey ``image`` (a colour
+    one is taken for BGR, as OpenCV reads it). ``mask`` (uint8, non-zero
     = a person) removes segments that touch the dilated mask. ``min_length`` defaults to
     ``SEGMENT_MIN_LENGTH_FRAC`` of the image diagonal.
     """

@@ -486,3 +486,23 @@ def test_a_column_that_ends_above_its_neighbours_takes_their_contact_line():
     assert (r[~strip] == bottom).all()                     # the face's own contacts unchanged
     assert np.all(np.abs(r[strip] - (200 - 0.2 * (c[strip] - 110)).round()) <= 1)   # the line, carried on
     assert d[strip].max() < 1.1 * d[~strip].max()          # not a metre behind
+
+
+def test_grabcut_masks_do_not_depend_on_what_ran_before():
+    """GrabCut's colour models start from k-means on OpenCV's process-wide RNG; the detect
+    stage seeds it per call, so another user of that RNG in between changes no pixel."""
+    rng = np.random.default_rng(0)
+    img = (rng.random((120, 160, 3)) * 60).astype(np.uint8)
+    img[40:90, 50:110] += np.array([120, 40, 20], np.uint8)
+    img[60:70, 60:100] = rng.integers(0, 255, (10, 40, 3))
+    masks = []
+    for k in range(4):
+        cv2.randu(np.zeros((7 * k + 1, 3)), 0, 1)          # draws from the same RNG
+        gc = np.full((120, 160), cv2.GC_BGD, np.uint8)
+        gc[35:95, 45:115] = cv2.GC_PR_FGD
+        assert R._grabcut(img, gc, (45, 35, 115, 95), 4)
+        masks.append(gc.copy())
+    fg = np.isin(masks[0], (cv2.GC_FGD, cv2.GC_PR_FGD))
+    assert 0.5 * 3000 < fg.sum() < 3600                    # it found the 50 x 60 block
+    for m in masks[1:]:
+        assert np.array_equal(m, masks[0])

@@ -68,6 +68,7 @@ BRIDGE_GAP_FRAC = 1.0        # ... at most this much of the taller one's height 
 BRIDGE_DELTA = 20.0          # ... and their mean colours this close (Lab), are one object when linked
 HIDDEN_FLOOR_FRAC = 0.5      # a detector's box this much on the floor mask, with upright edges inside
 HIDDEN_UPRIGHT_FRAC = 0.5    # ... this much of its height in all, is an object the floor grew over
+GRABCUT_SEED = 0             # OpenCV's RNG seed for each GrabCut (its colour models start from k-means)
 
 
 @dataclass
@@ -450,7 +451,8 @@ def floor_lines_test(image_rgb: np.ndarray, floor: np.ndarray, masks: list[np.nd
 
     H, W = floor.shape
     if segments is None:
-        segments = detect_segments(image_rgb, min_length=FLOOR_LINE_MIN_FRAC * np.hypot(H, W))
+        segments = detect_segments(cv2.cvtColor(image_rgb, cv2.COLOR_RGB2GRAY),
+                                   min_length=FLOOR_LINE_MIN_FRAC * np.hypot(H, W))
     seg = np.asarray(segments, np.float64).reshape(-1, 4)
     pts = _sample_points(seg) if len(seg) else np.zeros((0, 2, 2))
     floor_frac = _fraction_on(floor, pts) if len(seg) else np.zeros(0)
@@ -498,6 +500,9 @@ def _grabcut(image_rgb: np.ndarray, gc: np.ndarray, box, iterations: int) -> boo
     sub = np.ascontiguousarray(gc[cy0:cy1, cx0:cx1])
     img = np.ascontiguousarray(cv2.cvtColor(image_rgb[cy0:cy1, cx0:cx1], cv2.COLOR_RGB2BGR))
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    # GrabCut's k-means draws from OpenCV's process-wide RNG: seeded here, a mask does not depend
+    # on what ran before it in the process (it moved a few pixels between runs)
+    cv2.setRNGSeed(GRABCUT_SEED)
     try:
         cv2.grabCut(img, sub, None, bgd, fgd, iterations, cv2.GC_INIT_WITH_MASK)
     except cv2.error:
