@@ -451,8 +451,8 @@ def floor_lines_test(image_rgb: np.ndarray, floor: np.ndarray, masks: list[np.nd
 
     H, W = floor.shape
     if segments is None:
-        segments = detect_segments(cv2.cvtColor(image_rgb, cv2.COLOR_RGB2GRAY),
-                                   min_length=FLOOR_LINE_MIN_FRAC * np.hypot(H, W))
+        # the RGB image taken for BGR, as the stage does: the FLOOR_LINES_* values were set on that grey
+        segments = detect_segments(image_rgb, min_length=FLOOR_LINE_MIN_FRAC * np.hypot(H, W))
     seg = np.asarray(segments, np.float64).reshape(-1, 4)
     pts = _sample_points(seg) if len(seg) else np.zeros((0, 2, 2))
     floor_frac = _fraction_on(floor, pts) if len(seg) else np.zeros(0)

@@ -369,9 +369,10 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
     names = cfg.get("detectors", list(DEFAULT_DETECTORS))
     thresholds = {**DEFAULT_THRESHOLDS, **(cfg.get("detector_thresholds") or {})}
     dets = _learned(img, names, thresholds, log)
-    # the working copy is RGB; detect_segments' own conversion takes colour input for BGR
-    segments = detect_segments(cv2.cvtColor(work, cv2.COLOR_RGB2GRAY),
-                               min_length=R.FLOOR_LINE_MIN_FRAC * np.hypot(h, w))
+    # the RGB working copy goes in as it is, so its grey weighs red and blue as BGR would: the
+    # floor-lines test's thresholds were set on that grey (with the luminance grey one of
+    # scene_side's floor patches has more inner segments, 57% continued < 60%, and stands)
+    segments = detect_segments(work, min_length=R.FLOOR_LINE_MIN_FRAC * np.hypot(h, w))
     boxes = [np.asarray(d.box, np.float64) * s for d in dets]
     vertical = vertical_segments(segments, Ks, M)
     # a detection the floor grew over (its colours): upright edges inside say it stands

@@ -22,16 +22,22 @@ swept volume (:class:`~.shapes.FreeSpace`). Steps:
    projected bounding box (from the convex hull's vertices alone: no drawing) meets the trusted
    sides of the mask's box (a few Levenberg-Marquardt steps, a weak prior pulls the scale to the
    catalogue's); then one silhouette is drawn and scored.
-3. **Refinement.** The best (shape, yaw) pairs (the ``refine_top`` best shapes, each with its two
-   best yaws at least 30 degrees apart) are refined by a pattern search over (yaw, x, y, log
-   scale) on the drawn silhouettes, halving the steps until they are small.
+3. **Refinement.** The best (shape, yaw) pairs (the ``refine_top`` best shapes, each with its
+   ``refine_yaws`` = 8 best yaws at least ``refine_yaw_gap_deg`` = 40 degrees apart, so about one
+   start per eighth of the turn) are refined by a pattern search over (yaw, x, y, log scale) on
+   the drawn silhouettes, halving the steps until they are small. The coarse grid's one
+   silhouette per yaw hardly predicts where a refinement ends: on the rendered rooms the refined
+   optimum often grew from a yaw that ranked fifth or lower, and with only the two best yaws
+   refined the search missed its own objective's best pose (``scene_room``'s chair 0.22 m from
+   its true centre instead of 0.03, ``scene_side``'s desk 6.7 deg turned instead of 1.1).
 
 All silhouettes are drawn on the image scaled to ``max_side`` pixels (default 320), with each
 shape decimated to at most 800 triangles (:meth:`~.shapes.Shape.search_mesh`); the final pose's
 ``mask_iou`` is measured at full resolution with the full mesh by the stage. Cost (this 2-core CPU,
 one thread, the 46-item CC0 catalogue, 1280x720 frames): 0.6 ms a scored silhouette, 0.9 ms a box
-fit; a chair (20 candidates of chair / armchair / stool) about 950 silhouettes and 1.3-1.4 s, a
-sofa (14 candidates) 1.1 s.
+fit; on the rendered rooms a seat (chair / armchair / sofa / stool / bench candidates) 2,500-2,900
+silhouettes and 2.9-4.6 s, a table 2,300-2,500 and 2.0-2.5 s (with two yaws refined: 1,050-1,100
+and 2.0-3.5 s, 650-700 and 0.8-1.1 s).
 """
 from __future__ import annotations
 
@@ -69,6 +75,8 @@ SEARCH = {
     "collision_weight": 1.0,    # score penalty per unit fraction of the volume in the body
     "near_kind_penalty": 0.03,  # score penalty of a near kind (not the detector's)
     "refine_top": 3,            # shapes refined after the coarse grid
+    "refine_yaws": 8,           # yaws of each refined shape refined (the coarse grid's best, spread out)
+    "refine_yaw_gap_deg": 40.0,  # ... at least this far apart
     "max_refine_evals": 120,    # silhouettes per refinement at most
     "max_side": 320,            # longest side of the search image
     "scale_prior": 0.1,         # weight of log(scale) in the box fit (pulls to the catalogue size)
@@ -448,9 +456,10 @@ def align(target: Target, shape: Shape, *, yaw_steps: int = SEARCH["yaw_steps"],
     return _refine_best(target, shape, ranked, lb, yaws_refined, max_refine_evals, t0, e0)
 
 
-def _refine_best(target, shape, ranked, lb, yaws_refined, max_evals, t0, e0) -> Fit:
+def _refine_best(target, shape, ranked, lb, yaws_refined, max_evals, t0, e0,
+                 gap_deg: float = SEARCH["refine_yaw_gap_deg"]) -> Fit:
     best = None
-    for val, p in _distinct_yaws(ranked, yaws_refined):
+    for val, p in _distinct_yaws(ranked, yaws_refined, gap_deg):
         q, v = refine(target, shape, p, lb, max_evals, first=val)
         if best is None or v[0] > best[1][0]:
             best = (q, v)
@@ -488,7 +497,8 @@ def retrieve(target: Target, shapes, kind: str, *, yaw_steps: int = SEARCH["yaw_
     coarse_res.sort(key=lambda t: -t[0])
     best = None
     for _, pen, s, ranked in coarse_res[:max(1, refine_top)]:
-        f = _refine_best(target, s, ranked, lb, 2, max_refine_evals, t0, e0)
+        f = _refine_best(target, s, ranked, lb, SEARCH["refine_yaws"], max_refine_evals, t0, e0,
+                         SEARCH["refine_yaw_gap_deg"])
         f.penalty = pen
         f.score -= pen
         if best is None or f.score > best.score:
