@@ -254,6 +254,7 @@ CHAIR_POSE = (25.0, 1.0, 0.55, 3.0)          # yaw deg, scale, x, y
 BOX = ((0.5, 0.4, 0.45), -10.0, -0.6, 3.3)   # size, yaw deg, x, y
 LAPTOP = (0.3, 0.22, 0.03)
 SPEAKER = ((0.3, 0.3, 1.0), 0.0, -0.6, 4.3)   # behind the box: its bottom hidden by it
+STOOL_POSE = (10.0, 1.0, 0.9, 3.6)
 
 
 def _scene(root: Path, library, *, objects=("chair", "box", "laptop"), motion=None) -> Path:
@@ -277,6 +278,10 @@ def _scene(root: Path, library, *, objects=("chair", "box", "laptop"), motion=No
         size, yaw, x, y = SPEAKER
         meshes.append(_box_world(size, yaw, x, y))
         labels.append("speaker")
+    if "stool" in objects:                   # a stool no detector names
+        yaw, s, x, y = STOOL_POSE
+        meshes.append(_placed(library["s1"], yaw, s, x, y))
+        labels.append("unknown")
     ids, depth = _raycast(cam, meshes)
     det = root / "detect"
     (det / "masks").mkdir(parents=True)
@@ -498,3 +503,30 @@ def test_external_backend(tmp_path, library):
     cfg["objects_external_command"] = f"{sys.executable} {junk} {{nosuch}}"
     with pytest.raises(InputError, match="placeholder"):
         run(*_paths(root), cfg=cfg)
+
+
+def test_an_unnamed_object_takes_the_catalogue_shape_that_fits_it(tmp_path, library):
+    """Unnamed regions: a catalogue shape of any kind replaces the extruded block only when it fits
+    the mask clearly better (the stool); a plain box keeps its block; a region cut by the
+    picture's edge is not searched."""
+    root = tmp_path / "video"
+    det = _scene(root, library, objects=("box", "stool"))
+    rec = run(*_paths(root), library=library)
+    box, stool = rec["objects"]
+    assert stool["label"] == "stool" and stool["label_source"] == "retrieval"
+    assert stool["source"] == "catalogue" and stool["catalogue_id"] == "s1" and stool["mask_iou"] > 0.8
+    assert np.hypot(stool["pose"][0][3] - STOOL_POSE[2], stool["pose"][1][3] - STOOL_POSE[3]) < 0.15
+    found = stool["fit"]["unknown_search"]
+    assert found["taken"] and found["mask_iou"] >= found["block_mask_iou"] + 0.1
+    assert box["label"] == "unknown" and box["source"] == "extruded"
+    assert box["fit"]["unknown_search"]["taken"] is False
+    # the same stool, its region marked as cut by the picture's edge: left a block
+    j = json.loads((det / "objects.json").read_text())
+    j["objects"][1]["touches_frame"] = True
+    (det / "objects.json").write_text(json.dumps(j))
+    rec = run(*_paths(root), library=library)
+    assert rec["objects"][1]["source"] == "extruded" and rec["objects"][1]["label"] == "unknown"
+    assert "edge" in rec["objects"][1]["fit"]["unknown_search"]["skipped"]
+    # switched off: every unnamed object is a block
+    rec = run(*_paths(root), {"objects_unknown_search": False}, library=library)
+    assert [o["source"] for o in rec["objects"]] == ["extruded", "extruded"]

@@ -69,6 +69,9 @@ NEAR_KINDS = {
     "bed": ("bed",), "storage": ("storage",), "toilet": ("toilet",),
 }
 
+#: The kind of an object no detector named: every kind of the catalogue is searched, none preferred.
+ANY_KIND = "any"
+
 SEARCH = {
     "yaw_steps": 24,            # coarse yaw grid
     "scale_bounds": (0.7, 1.4),  # uniform scale around the shape's own size
@@ -481,17 +484,21 @@ def retrieve(target: Target, shapes, kind: str, *, yaw_steps: int = SEARCH["yaw_
     """The best catalogue shape and pose for an object of ``kind`` (see the module doc).
 
     ``shapes``: every catalogue :class:`Shape`; those of ``NEAR_KINDS[kind]`` are tried (a near
-    kind's score is lowered by ``near_kind_penalty``). Returns (best :class:`Fit` or None when
+    kind's score is lowered by ``near_kind_penalty``), or all of them for :data:`ANY_KIND`. Returns (best :class:`Fit` or None when
     no shape is of those kinds, a ranking of the coarse stage: ``[{id, kind, score}]``)."""
-    kinds = NEAR_KINDS.get(kind, (kind,))
-    cands = _size_order(shapes, kinds, target)[:max_candidates]
+    if kind == ANY_KIND:
+        kinds = tuple(dict.fromkeys(s.kind for s in shapes))
+        cands = list(shapes)[:max_candidates]
+    else:
+        kinds = NEAR_KINDS.get(kind, (kind,))
+        cands = _size_order(shapes, kinds, target)[:max_candidates]
     if not cands:
         return None, []
     t0, e0 = time.perf_counter(), target.evals
     lb = (math.log(scale_bounds[0]), math.log(scale_bounds[1]))
     coarse_res = []
     for s in cands:
-        pen = 0.0 if s.kind == kinds[0] else near_kind_penalty
+        pen = 0.0 if kind == ANY_KIND or s.kind == kinds[0] else near_kind_penalty
         ranked = coarse(target, s, yaw_steps, 0.0, lb)
         coarse_res.append((ranked[0][0][0] - pen, pen, s, ranked))
     coarse_res.sort(key=lambda t: -t[0])

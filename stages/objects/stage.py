@@ -15,6 +15,12 @@ Per object, in this order (objects resting on another one after it):
   the pixels hidden by the person or a nearer object not held against it, a candidate that
   enters the body's swept volume penalised. A best IoU under ``objects_min_iou`` falls back to
   the extrusion.
+- **unknown** (a region standing on the floor that no detector named): the catalogue shapes of
+  every kind are searched the same way (scale within ``objects_unknown_scale_bounds``, 0.8-1.25,
+  of their catalogue size); the best replaces the extruded block, and names the object by its
+  kind (``label_source`` "retrieval"), when its mask IoU is at least ``objects_unknown_min_iou``
+  (0.6) and ``objects_unknown_margin`` (0.1) above the block's. Regions cut by the picture's edge
+  keep their block. ``fit.unknown_search`` records the verdict.
 - **extruded** for the others (box, tv, laptop, speaker, unknown ...; and every object when no
   catalogue is configured): the mask lifted with the depth map to a box standing on what is
   under it (:mod:`.extrude`): the floor, or the top of the object whose mask is right under its
@@ -90,6 +96,10 @@ DEFAULTS = {
     "objects_chair_prior": True,             # Objectron's 3D chair box as a soft yaw prior
     "objects_yaw_prior_weight": 0.25,        # its weight (times its confidence) against the IoU
     "objects_yaw_prior_min_conf": 0.3,       # below it the box is as often turned front to back
+    "objects_unknown_search": True,          # an unnamed object: a catalogue shape of any kind ...
+    "objects_unknown_min_iou": 0.6,          # ... replaces its extruded block at this mask IoU ...
+    "objects_unknown_margin": 0.1,           # ... and this much above the block's,
+    "objects_unknown_scale_bounds": [0.8, 1.25],  # ... near its catalogue size
 }
 #: Labels that are not objects of the scene.
 DROP_LABELS = ("person",)
@@ -516,6 +526,9 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
                 elif kind is not None and shapes:
                     rec, shape, params = _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes,
                                                     base_z, opt, search_kw, log, plate=plate)
+                elif label == "unknown" and shapes and opt["objects_unknown_search"]:
+                    rec, shape, params = _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt,
+                                                  search_kw, log)
                 else:
                     rec, shape, params = _extruded(oid, label, kind, mask, hidden, cam, depth, base_z)
             except InputError:
@@ -526,7 +539,7 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
                 continue
             iou, _ = _full_iou(cam, shape, params, base_z, mask, hidden)
             rec.update(score=None if o.get("score") is None else float(o["score"]), mask_iou=round(float(iou), 4),
-                       label_source=o.get("label_source"), on=base_on)
+                       label_source="retrieval" if rec["label"] != label else o.get("label_source"), on=base_on)
             rec["fit"]["seconds"] = round(time.perf_counter() - t0, 3)
             records[oid], placed[oid] = rec, (shape, float(math.exp(params[3])))
             log.info("[%d/%d] %s %s: %s%s yaw %.1f deg, scale %.2f, size %s m, mask IoU %.3f%s (%.2f s)", k,
@@ -682,6 +695,40 @@ def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base
            "kind": kind, "ranking": ranking[:5], "yaw_prior": prior_rec}
     rec = _record(oid, label, "catalogue", best.shape, best.params, base_z, fit=fit)
     return rec, best.shape, best.params
+
+
+def _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt, search_kw, log):
+    """An object no detector named (a region standing on the floor): its extruded block, unless a
+    catalogue shape of any kind fits the mask at least ``objects_unknown_min_iou`` and
+    ``objects_unknown_margin`` better than the block (full-resolution mask IoU); then that shape,
+    labelled with its kind. A region cut by the picture's edge is not searched: a mask with an open
+    side fits nearly anything (a chair at IoU 0.89 on a floor patch at the bottom of scene_side)."""
+    rec, shape, params = _extruded(oid, "unknown", None, mask, hidden, cam, depth, base_z)
+    if o.get("touches_frame"):
+        rec["fit"]["unknown_search"] = {"skipped": "the region touches the picture's edge"}
+        return rec, shape, params
+    block_iou, _ = _full_iou(cam, shape, params, base_z, mask, hidden)
+    every = {**opt, "objects_max_candidates": len(shapes)}
+    # a shape of a guessed kind explains the object only near its real size: false objects (floor
+    # patches) took an armchair or a chair at the search's 0.7 bound on scene_side and pan
+    near = {**search_kw, "scale_bounds": tuple(float(v) for v in opt["objects_unknown_scale_bounds"])}
+    crec, cshape, cparams = _catalogue(o, oid, "unknown", rt.ANY_KIND, mask, hidden, cam, depth, free, shapes,
+                                       base_z, every, near, log)
+    if crec["source"] != "catalogue":
+        rec["fit"]["unknown_search"] = {"skipped": crec["fit"].get("fallback_from_catalogue")}
+        return rec, shape, params
+    iou, _ = _full_iou(cam, cshape, cparams, base_z, mask, hidden)
+    taken = iou >= float(opt["objects_unknown_min_iou"]) and iou >= block_iou + float(opt["objects_unknown_margin"])
+    verdict = {"catalogue_id": cshape.catalogue_id, "kind": cshape.kind, "mask_iou": round(float(iou), 4),
+               "block_mask_iou": round(float(block_iou), 4), "taken": bool(taken)}
+    log.info("%s unknown: best catalogue shape of any kind %s (%s) at mask IoU %.3f, the extruded block %.3f: %s",
+             oid, cshape.catalogue_id, cshape.kind, iou, block_iou, "taken" if taken else "the block kept")
+    if not taken:
+        rec["fit"]["unknown_search"] = verdict
+        return rec, shape, params
+    crec["label"] = cshape.kind
+    crec["fit"]["unknown_search"] = verdict
+    return crec, cshape, cparams
 
 
 def _extruded(oid, label, kind, mask, hidden, cam, depth, base_z):
