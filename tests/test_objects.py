@@ -530,3 +530,54 @@ def test_an_unnamed_object_takes_the_catalogue_shape_that_fits_it(tmp_path, libr
     # switched off: every unnamed object is a block
     rec = run(*_paths(root), {"objects_unknown_search": False}, library=library)
     assert [o["source"] for o in rec["objects"]] == ["extruded", "extruded"]
+
+
+def _shaded_plate(cam: Camera, mesh, light=(0.4, -0.7, 0.6), albedo=(180.0, 120.0, 60.0)):
+    """(plate BGR float (H, W, 3), mask) of one world-frame mesh on grey, shaded by a distant
+    light in the first-order model (0.55 + 0.4 n.l, no clamp), by open3d ray casting."""
+    import open3d as o3d
+
+    rc = o3d.t.geometry.RaycastingScene()
+    V, Fc = mesh
+    rc.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(Fc, np.uint32)))
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    d = cam.rays(np.stack([u.ravel(), v.ravel()], 1))
+    rays = np.concatenate([np.broadcast_to(cam.centre, d.shape), d], 1).astype(np.float32)
+    ans = rc.cast_rays(o3d.core.Tensor(rays))
+    hit = np.isfinite(ans["t_hit"].numpy()).reshape(H, W)
+    n = ans["primitive_normals"].numpy().reshape(H, W, 3).astype(np.float64)
+    n *= np.where((n * d.reshape(H, W, 3)).sum(-1, keepdims=True) > 0, -1.0, 1.0)     # toward the camera
+    lvec = np.asarray(light, float) / np.linalg.norm(light)
+    shade = 0.55 + 0.4 * (n @ lvec)
+    plate = np.full((H, W, 3), 90.0)
+    plate[hit] = shade[hit, None] * np.asarray(albedo)
+    return plate, hit
+
+
+def test_shading_tells_a_chair_from_the_same_chair_turned(library):
+    """The first-order shading fit explains a Lambertian chair's colours in its true pose and much
+    less with the chair turned round; the search's tie-break then picks the true pose."""
+    from stages.objects import shading
+    from stages.objects.shapes import from_item
+
+    cam = _camera()
+    yaw, s, x, y = CHAIR_POSE
+    plate, mask = _shaded_plate(cam, _placed(library["c1"], yaw, s, x, y))
+    target = shading.make_shading_target(cam, plate.astype(np.uint8), mask)
+    assert target is not None and len(target.rows) > 1000
+    shape = from_item(library["c1"])
+    V, Fc, _ = shape.search_mesh()
+    true = (math.radians(yaw), x, y, math.log(s))
+    turned = (math.radians(yaw + 180.0), x, y, math.log(s))
+    r_true = shading.shading_r2(target, retrieval.place(V, true), Fc)
+    r_turned = shading.shading_r2(target, retrieval.place(V, turned), Fc)
+    assert r_true > 0.9 and r_turned < r_true - 0.2
+    # a flat grey plate has no contrast: no verdict
+    flat = shading.make_shading_target(cam, np.full((H, W, 3), 120, np.uint8), mask)
+    assert shading.shading_r2(flat, retrieval.place(V, true), Fc) is None
+    # two fits with the same silhouette score: the one that explains the shading wins
+    t = retrieval.make_target(cam, mask, plate=plate.astype(np.uint8))
+    fits = [retrieval.Fit(shape, np.array(turned), 0.800, 0.80, 0.0), retrieval.Fit(shape, np.array(true), 0.795, 0.795, 0.0)]
+    pick = retrieval.shading_choice(t, fits)
+    assert pick is fits[1] and pick.shading["changed"] and pick.shading["r2"] > pick.shading["r2_silhouette_best"]
+    assert retrieval.shading_choice(t, fits, band=0.001) is fits[0]      # outside the band the silhouette decides

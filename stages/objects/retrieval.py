@@ -30,6 +30,10 @@ swept volume (:class:`~.shapes.FreeSpace`). Steps:
    optimum often grew from a yaw that ranked fifth or lower, and with only the two best yaws
    refined the search missed its own objective's best pose (``scene_room``'s chair 0.22 m from
    its true centre instead of 0.03, ``scene_side``'s desk 6.7 deg turned instead of 1.1).
+4. **Shading.** With the plate in the target, the refined fits within ``shading_band`` of the
+   best score are told apart by how well their normals explain the colours in the mask
+   (:mod:`.shading`, :func:`shading_choice`): a silhouette often cannot tell a seat seen from
+   behind from the same seat facing the camera.
 
 All silhouettes are drawn on the image scaled to ``max_side`` pixels (default 320), with each
 shape decimated to at most 800 triangles (:meth:`~.shapes.Shape.search_mesh`); the final pose's
@@ -47,6 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .shading import ShadingTarget, make_shading_target, shading_r2
 from .shapes import FreeSpace, Shape
 from .silhouette import Camera, downscale_mask, render_silhouette
 
@@ -84,6 +89,9 @@ SEARCH = {
     "max_side": 320,            # longest side of the search image
     "scale_prior": 0.1,         # weight of log(scale) in the box fit (pulls to the catalogue size)
     "max_candidates": 24,       # shapes of the candidate kinds tried at most (the detector's kind first)
+    "shading_band": 0.02,       # refined fits this close to the best score are told apart by shading,
+    "shading_min_r2": 0.3,      # ... when the other explains at least this much of the colours' variance
+    "shading_margin": 0.1,      # ... and this much more than the silhouette's best
 }
 
 
@@ -128,6 +136,7 @@ class Target:
     free: FreeSpace | None = None
     collision_weight: float = 1.0
     yaw_prior: tuple[float, float] | None = None   # (yaw rad, weight): a soft pull (Objectron's chair box)
+    shading: ShadingTarget | None = None           # the plate's colours in the mask (:mod:`.shading`)
     evals: int = 0
     _mask_keep: np.ndarray = field(default=None, repr=False)
     _buf: np.ndarray = field(default=None, repr=False)
@@ -218,9 +227,11 @@ def depth_centroid(cam: Camera, mask: np.ndarray, depth: np.ndarray | None) -> n
 
 def make_target(cam_full: Camera, mask_full: np.ndarray, ignore_full: np.ndarray | None = None,
                 depth: np.ndarray | None = None, free: FreeSpace | None = None, *, base_z: float = 0.0,
-                max_side: int = SEARCH["max_side"], collision_weight: float = SEARCH["collision_weight"]) -> Target:
+                max_side: int = SEARCH["max_side"], collision_weight: float = SEARCH["collision_weight"],
+                plate: np.ndarray | None = None) -> Target:
     """The search-resolution :class:`Target` of one object: its mask and visible pixels scaled
-    down, the trusted sides of its box and its floor contact (see the module doc).
+    down, the trusted sides of its box and its floor contact (see the module doc); with the
+    full-resolution ``plate`` (BGR) also its shading test pixels.
 
     Raises ValueError when the mask is empty or its contact can be found neither on the floor
     nor in the depth map."""
@@ -253,8 +264,12 @@ def make_target(cam_full: Camera, mask_full: np.ndarray, ignore_full: np.ndarray
                 raise ValueError("the mask's bottom is above the horizon and it has no depth")
             contact, method = np.median(pts[:, :2], 0), "floor_contact_untrusted"
     keep = np.ones(cam.shape, bool) if ign is None else ~ign
+    shading = None
+    if plate is not None and plate.shape[:2] == mask_full.shape:
+        # the plate is inpainted where the person or a nearer object hid it: not its colours
+        shading = make_shading_target(cam_full, plate, mask_full > 0, None if ignore_full is None else ignore_full > 0)
     return Target(cam, mask, keep, box, trusted, np.asarray(contact, float), method, float(base_z), free,
-                  float(collision_weight))
+                  float(collision_weight), shading=shading)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -273,6 +288,7 @@ class Fit:
     evals: int = 0
     seconds: float = 0.0
     penalty: float = 0.0            # the near-kind penalty in ``score``
+    shading: dict | None = None     # the shading tie-break: its R^2 and the silhouette-best's (see retrieve)
 
     @property
     def yaw(self) -> float:
@@ -459,15 +475,47 @@ def align(target: Target, shape: Shape, *, yaw_steps: int = SEARCH["yaw_steps"],
     return _refine_best(target, shape, ranked, lb, yaws_refined, max_refine_evals, t0, e0)
 
 
+def _refine_starts(target, shape, ranked, lb, yaws_refined, max_evals,
+                   gap_deg: float = SEARCH["refine_yaw_gap_deg"]) -> list[Fit]:
+    """One refined :class:`Fit` from each of the ``yaws_refined`` spread-out best coarse yaws."""
+    out = []
+    for val, p in _distinct_yaws(ranked, yaws_refined, gap_deg):
+        q, (score, iou, col) = refine(target, shape, p, lb, max_evals, first=val)
+        out.append(Fit(shape, q, score, iou, col))
+    return out
+
+
 def _refine_best(target, shape, ranked, lb, yaws_refined, max_evals, t0, e0,
                  gap_deg: float = SEARCH["refine_yaw_gap_deg"]) -> Fit:
-    best = None
-    for val, p in _distinct_yaws(ranked, yaws_refined, gap_deg):
-        q, v = refine(target, shape, p, lb, max_evals, first=val)
-        if best is None or v[0] > best[1][0]:
-            best = (q, v)
-    q, (score, iou, col) = best
-    return Fit(shape, q, score, iou, col, target.evals - e0, time.perf_counter() - t0)
+    best = max(_refine_starts(target, shape, ranked, lb, yaws_refined, max_evals, gap_deg), key=lambda f: f.score)
+    best.evals, best.seconds = target.evals - e0, time.perf_counter() - t0
+    return best
+
+
+def shading_choice(target: Target, fits: list[Fit], band: float = SEARCH["shading_band"],
+                   min_r2: float = SEARCH["shading_min_r2"], margin: float = SEARCH["shading_margin"]) -> Fit:
+    """The best-scoring fit, unless another within ``band`` of its score explains the shading in the
+    mask (:func:`.shading.shading_r2`) at least ``min_r2`` and ``margin`` better. A low R^2 says the
+    first-order model does not explain the object's colours (a texture, cast shadows): then it
+    does not decide (on the default-stature rooms an armchair at 0.17 against 0.12 would have
+    turned 34 deg the wrong way). The returned fit's ``shading`` records both R^2."""
+    best = max(fits, key=lambda f: f.score)
+    if target.shading is None or band <= 0:
+        return best
+    near = [f for f in fits if f.score >= best.score - band]
+    if len(near) < 2:
+        return best
+    r2 = {id(f): shading_r2(target.shading, place(f.shape.search_mesh()[0], f.params, target.base_z),
+                            f.shape.search_mesh()[1]) for f in near}
+    scored = [f for f in near if r2[id(f)] is not None]
+    if not scored or r2[id(best)] is None:
+        return best
+    top = max(scored, key=lambda f: r2[id(f)])
+    pick = top if r2[id(top)] >= max(min_r2, r2[id(best)] + margin) else best
+    pick.shading = {"r2": round(r2[id(pick)], 4), "r2_silhouette_best": round(r2[id(best)], 4),
+                    "r2_max": round(r2[id(top)], 4), "candidates": len(near), "changed": pick is not best,
+                    "silhouette_best_yaw_deg": round(math.degrees(best.yaw), 2)}
+    return pick
 
 
 def _size_order(shapes, kinds, target: Target) -> list:
@@ -484,8 +532,11 @@ def retrieve(target: Target, shapes, kind: str, *, yaw_steps: int = SEARCH["yaw_
     """The best catalogue shape and pose for an object of ``kind`` (see the module doc).
 
     ``shapes``: every catalogue :class:`Shape`; those of ``NEAR_KINDS[kind]`` are tried (a near
-    kind's score is lowered by ``near_kind_penalty``), or all of them for :data:`ANY_KIND`. Returns (best :class:`Fit` or None when
-    no shape is of those kinds, a ranking of the coarse stage: ``[{id, kind, score}]``)."""
+    kind's score is lowered by ``near_kind_penalty``), or all of them for :data:`ANY_KIND`.
+    Among the refined fits within ``SEARCH["shading_band"]`` of the best score, the one whose
+    normals best explain the shading in the mask wins (:func:`shading_choice`; only with a plate in
+    the target). Returns (best :class:`Fit` or None when no shape is of those kinds, a ranking of
+    the coarse stage: ``[{id, kind, score}]``)."""
     if kind == ANY_KIND:
         kinds = tuple(dict.fromkeys(s.kind for s in shapes))
         cands = list(shapes)[:max_candidates]
@@ -502,14 +553,14 @@ def retrieve(target: Target, shapes, kind: str, *, yaw_steps: int = SEARCH["yaw_
         ranked = coarse(target, s, yaw_steps, 0.0, lb)
         coarse_res.append((ranked[0][0][0] - pen, pen, s, ranked))
     coarse_res.sort(key=lambda t: -t[0])
-    best = None
+    fits = []
     for _, pen, s, ranked in coarse_res[:max(1, refine_top)]:
-        f = _refine_best(target, s, ranked, lb, SEARCH["refine_yaws"], max_refine_evals, t0, e0,
-                         SEARCH["refine_yaw_gap_deg"])
-        f.penalty = pen
-        f.score -= pen
-        if best is None or f.score > best.score:
-            best = f
+        for f in _refine_starts(target, s, ranked, lb, SEARCH["refine_yaws"], max_refine_evals,
+                                SEARCH["refine_yaw_gap_deg"]):
+            f.penalty = pen
+            f.score -= pen
+            fits.append(f)
+    best = shading_choice(target, fits)
     best.evals = target.evals - e0
     best.seconds = time.perf_counter() - t0
     ranking = [{"id": s.id, "kind": s.kind, "score": round(float(sc), 4)} for sc, _, s, _ in coarse_res]

@@ -528,7 +528,7 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
                                                     base_z, opt, search_kw, log, plate=plate)
                 elif label == "unknown" and shapes and opt["objects_unknown_search"]:
                     rec, shape, params = _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt,
-                                                  search_kw, log)
+                                                  search_kw, log, plate)
                 else:
                     rec, shape, params = _extruded(oid, label, kind, mask, hidden, cam, depth, base_z)
             except InputError:
@@ -669,7 +669,7 @@ def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base
     try:
         target = rt.make_target(cam, mask, hidden, depth, free, base_z=base_z,
                                 max_side=int(opt["objects_render_max_side"]),
-                                collision_weight=float(opt["objects_collision_weight"]))
+                                collision_weight=float(opt["objects_collision_weight"]), plate=plate)
     except ValueError as exc:                   # too small at the search resolution, no contact
         log.info("%s %s: no silhouette search (%s): extruded instead", oid, label, exc)
         rec, shape, params = _extruded(oid, label, kind, mask, hidden, cam, depth, base_z)
@@ -692,12 +692,12 @@ def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base
            "collision": round(float(best.collision), 4), "evals": best.evals, "search_seconds": round(best.seconds, 3),
            "ms_per_eval": round(1e3 * best.seconds / max(best.evals, 1), 3), "contact": target.contact_method,
            "trusted_sides": [s for s, t in zip(("left", "right", "top", "bottom"), target.trusted) if t],
-           "kind": kind, "ranking": ranking[:5], "yaw_prior": prior_rec}
+           "kind": kind, "ranking": ranking[:5], "yaw_prior": prior_rec, "shading": best.shading}
     rec = _record(oid, label, "catalogue", best.shape, best.params, base_z, fit=fit)
     return rec, best.shape, best.params
 
 
-def _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt, search_kw, log):
+def _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt, search_kw, log, plate=None):
     """An object no detector named (a region standing on the floor): its extruded block, unless a
     catalogue shape of any kind fits the mask at least ``objects_unknown_min_iou`` and
     ``objects_unknown_margin`` better than the block (full-resolution mask IoU); then that shape,
@@ -713,7 +713,7 @@ def _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt, search
     # patches) took an armchair or a chair at the search's 0.7 bound on scene_side and pan
     near = {**search_kw, "scale_bounds": tuple(float(v) for v in opt["objects_unknown_scale_bounds"])}
     crec, cshape, cparams = _catalogue(o, oid, "unknown", rt.ANY_KIND, mask, hidden, cam, depth, free, shapes,
-                                       base_z, every, near, log)
+                                       base_z, every, near, log, plate=plate)
     if crec["source"] != "catalogue":
         rec["fit"]["unknown_search"] = {"skipped": crec["fit"].get("fallback_from_catalogue")}
         return rec, shape, params
