@@ -8,6 +8,7 @@ the stage's own rasteriser)."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import sys
 from pathlib import Path
@@ -558,7 +559,6 @@ def test_shading_tells_a_chair_from_the_same_chair_turned(library):
     """The first-order shading fit explains a Lambertian chair's colours in its true pose and much
     less with the chair turned round; the search's tie-break then picks the true pose."""
     from stages.objects import shading
-    from stages.objects.shapes import from_item
 
     cam = _camera()
     yaw, s, x, y = CHAIR_POSE
@@ -581,3 +581,26 @@ def test_shading_tells_a_chair_from_the_same_chair_turned(library):
     pick = retrieval.shading_choice(t, fits)
     assert pick is fits[1] and pick.shading["changed"] and pick.shading["r2"] > pick.shading["r2_silhouette_best"]
     assert retrieval.shading_choice(t, fits, band=0.001) is fits[0]      # outside the band the silhouette decides
+
+
+def test_catalogue_fits_say_how_large_the_world_is(caplog):
+    """Furniture fitted at 1.10-1.12 times its real size says the world is about 11% too large and
+    the person about 11% shorter than the world's scale assumed; an object at the search's scale
+    bound or of a kind the search guessed does not count, and one object is no evidence."""
+    from stages.objects.stage import scale_evidence
+
+    def rec(scale, src="catalogue", how="objectron"):
+        return {"source": src, "scale": scale, "label_source": how}
+    records = [rec(1.10), rec(1.12), rec(0.7), rec(1.0, how="retrieval"), rec(1.0, src="extruded")]
+    with caplog.at_level(logging.WARNING, logger="stages.objects"):
+        ev = scale_evidence(records, 1.65, (0.7, 1.4), logging.getLogger("stages.objects"))
+    assert ev["objects"] == 2 and ev["median_scale"] == pytest.approx(1.11)
+    assert ev["suggested_subject_height_m"] == pytest.approx(1.65 / 1.11, abs=1e-3)
+    assert "11% too large" in caplog.text and "1.49 m" in caplog.text
+    one = scale_evidence(records[:1], 1.65, (0.7, 1.4))
+    assert one["objects"] == 1 and one["median_scale"] is None and one["suggested_subject_height_m"] is None
+    # furniture at its real size: no warning
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="stages.objects"):
+        ev = scale_evidence([rec(0.99), rec(1.02)], 1.5, (0.7, 1.4), logging.getLogger("stages.objects"))
+    assert ev["median_scale"] == pytest.approx(1.005) and not caplog.text

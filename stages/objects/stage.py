@@ -101,6 +101,12 @@ DEFAULTS = {
     "objects_unknown_margin": 0.1,           # ... and this much above the block's,
     "objects_unknown_scale_bounds": [0.8, 1.25],  # ... near its catalogue size
 }
+#: The world-scale evidence of the catalogue fits (:func:`scale_evidence`): at least this many
+#: detector-named catalogue objects, none pinned at the search's scale bounds (within this
+#: factor of them); a median scale off 1 by more than ``SCALE_WARN`` is logged as a warning.
+SCALE_MIN_OBJECTS = 2
+SCALE_PINNED = 1.02
+SCALE_WARN = 0.05
 #: Labels that are not objects of the scene.
 DROP_LABELS = ("person",)
 #: Resting on another object: at least this fraction of the pixels under the mask's bottom edge
@@ -414,6 +420,38 @@ def _load_library(opt: dict, library, log):
     return lib
 
 
+def scale_evidence(records: list[dict], body_height_m: float | None, scale_bounds, log=None) -> dict:
+    """What the catalogue fits say about the world's scale. Every catalogue item has its real size,
+    and the search scales it (``scale``) to match its mask in this world, whose metric scale comes
+    from the person (``subject_height_m`` or BlazePose's own size, about 1.6 m for everyone). If
+    the world is k times too large, the furniture fits at about k times its size. Only objects a
+    detector named count (an unnamed one's kind is the search's guess), and none whose scale sits
+    at the search's bounds. Returns ``{"objects", "scales", "median_scale", "body_height_m",
+    "suggested_subject_height_m"}`` (the last two and the median None without evidence). Not
+    applied: the stature is the world's scale; this tells the user when the two disagree."""
+    lo, hi = (float(v) for v in scale_bounds)
+    scales = [float(r["scale"]) for r in records
+              if r["source"] == "catalogue" and r.get("label_source") != "retrieval"
+              and lo * SCALE_PINNED < float(r["scale"]) < hi / SCALE_PINNED]
+    out = {"objects": len(scales), "scales": [round(v, 4) for v in scales], "median_scale": None,
+           "body_height_m": None if body_height_m is None else round(float(body_height_m), 4),
+           "suggested_subject_height_m": None}
+    if len(scales) < SCALE_MIN_OBJECTS:
+        return out
+    k = float(np.median(scales))
+    out["median_scale"] = round(k, 4)
+    if body_height_m is not None:
+        out["suggested_subject_height_m"] = round(float(body_height_m) / k, 3)
+    if log is not None and abs(k - 1.0) > SCALE_WARN:
+        log.warning("the %d catalogue objects fit at a median %.2f times their real size: the world (its scale "
+                    "from the person%s) may be %d%% too %s%s", len(scales), k,
+                    "" if body_height_m is None else f", {body_height_m:.2f} m tall", round(100 * abs(k - 1.0)),
+                    "large" if k > 1 else "small",
+                    "" if body_height_m is None else
+                    f"; a person of {body_height_m / k:.2f} m would agree with them (config subject_height_m)")
+    return out
+
+
 def _free_space(motion_npz, log):
     """(motion or None, FreeSpace or None)."""
     if motion_npz is None:
@@ -600,6 +638,9 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
                          float(np.dot(cam.centre[:2] - foot["p0"], foot["normal"])),
                          f", moved back {foot['pushed_m']:.2f} m behind the raw body" if foot["pushed_m"] else "")
 
+        world_scale = scale_evidence(list(records.values()), None if motion is None else motion.skeleton.height(),
+                                     opt["objects_scale_bounds"], log)
+
         # --- outputs -------------------------------------------------------------------------
         ordered = [records[str(o["id"])] for o in det["objects"] if str(o["id"]) in records] + \
                   [r for r in records.values() if r["source"] in ("support", "wall")]
@@ -614,6 +655,7 @@ def run(detect_dir: str | os.PathLike, depth_npz: str | os.PathLike | None, came
                      "frame": "world (z up, floor z = 0); pose: object frame -> world; meshes in the object frame "
                               "(base on z = 0, centred on x = y = 0, front +y)",
                      "backend": backend, "n_detected": len(det["objects"]), "n_dropped": dropped,
+                     "world_scale": world_scale,
                      "n_objects": len(ordered), "skipped": skipped, "supports": supports_meta, "walls": walls_meta,
                      "catalogue": None if lib is None else {"path": str(opt["furniture"] or "shipped"),
                                                             "items": len(lib), "fingerprint": lib.fingerprint},
