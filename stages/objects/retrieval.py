@@ -466,13 +466,16 @@ def _distinct_yaws(ranked, k: int = 2, min_deg: float = 30.0):
 
 
 def align(target: Target, shape: Shape, *, yaw_steps: int = SEARCH["yaw_steps"],
-          scale_bounds=SEARCH["scale_bounds"], ls0: float = 0.0, yaws_refined: int = 2,
+          scale_bounds=SEARCH["scale_bounds"], ls0: float = 0.0, yaws_refined: int = SEARCH["refine_yaws"],
           max_refine_evals: int = SEARCH["max_refine_evals"]) -> Fit:
-    """The best pose of one shape: coarse yaw grid, then the refinement of its best yaws."""
+    """The best pose of one shape (an external generator's mesh): the coarse yaw grid, the
+    refinement of its best yaws, the shading tie-break among them (:func:`shading_choice`)."""
     t0, e0 = time.perf_counter(), target.evals
     lb = (math.log(scale_bounds[0]), math.log(scale_bounds[1]))
     ranked = coarse(target, shape, yaw_steps, ls0, lb)
-    return _refine_best(target, shape, ranked, lb, yaws_refined, max_refine_evals, t0, e0)
+    best = shading_choice(target, _refine_starts(target, shape, ranked, lb, yaws_refined, max_refine_evals))
+    best.evals, best.seconds = target.evals - e0, time.perf_counter() - t0
+    return best
 
 
 def _refine_starts(target, shape, ranked, lb, yaws_refined, max_evals,
@@ -483,13 +486,6 @@ def _refine_starts(target, shape, ranked, lb, yaws_refined, max_evals,
         q, (score, iou, col) = refine(target, shape, p, lb, max_evals, first=val)
         out.append(Fit(shape, q, score, iou, col))
     return out
-
-
-def _refine_best(target, shape, ranked, lb, yaws_refined, max_evals, t0, e0,
-                 gap_deg: float = SEARCH["refine_yaw_gap_deg"]) -> Fit:
-    best = max(_refine_starts(target, shape, ranked, lb, yaws_refined, max_evals, gap_deg), key=lambda f: f.score)
-    best.evals, best.seconds = target.evals - e0, time.perf_counter() - t0
-    return best
 
 
 def shading_choice(target: Target, fits: list[Fit], band: float = SEARCH["shading_band"],
@@ -505,8 +501,10 @@ def shading_choice(target: Target, fits: list[Fit], band: float = SEARCH["shadin
     near = [f for f in fits if f.score >= best.score - band]
     if len(near) < 2:
         return best
-    r2 = {id(f): shading_r2(target.shading, place(f.shape.search_mesh()[0], f.params, target.base_z),
-                            f.shape.search_mesh()[1]) for f in near}
+    r2 = {}
+    for f in near:
+        V, F, _ = f.shape.search_mesh()
+        r2[id(f)] = shading_r2(target.shading, place(V, f.params, target.base_z), F)
     scored = [f for f in near if r2[id(f)] is not None]
     if not scored or r2[id(best)] is None:
         return best

@@ -802,12 +802,12 @@ def _external(o, oid, label, mask, hidden, cam, depth, free, plate, base_z, opt,
         raise ext.ExternalMeshError(None, f"object {oid}: unusable mesh from the external command: {exc}") from None
     target = rt.make_target(cam, mask, hidden, depth, free, base_z=base_z,
                             max_side=int(opt["objects_render_max_side"]),
-                            collision_weight=float(opt["objects_collision_weight"]))
+                            collision_weight=float(opt["objects_collision_weight"]), plate=plate)
     fit_ = rt.align(target, shape, **search_kw)
     fit = {"method": "silhouette", "score": round(float(fit_.score), 4), "search_iou": round(float(fit_.iou), 4),
            "collision": round(float(fit_.collision), 4), "evals": fit_.evals, "search_seconds": round(fit_.seconds, 3),
            "contact": target.contact_method, "height_from_mask": round(height, 4),
-           "mesh_faces": int(len(shape.faces))}
+           "mesh_faces": int(len(shape.faces)), "shading": fit_.shading}
     rec = _record(oid, label, "external", shape, fit_.params, base_z, fit=fit)
     return rec, shape, fit_.params
 
