@@ -2,7 +2,7 @@
 
     scenemi convert IN OUT [--asf SKELETON.asf] [--fps 30]
     scenemi metrics MOTION [--scene MESH] [--reference MOTION] [--keyframes N]
-    scenemi run VIDEOS [--results DIR] [--cores N] [--target RULE] [-- SNAKEMAKE ARGS...]
+    scenemi run VIDEOS [--results DIR] [--cores N] [--target RULE] [--stature-from-furniture] [-- SNAKEMAKE ARGS...]
     scenemi refine --motion M [--scene S]      (clean up captured motion in a known scene)
     scenemi inbetween --keyframes K [--scene S] (key poses -> a full motion; alias `sample`)
     scenemi train ...                           (the SceneMI model: scenemi/model/cli_model.py)
@@ -76,20 +76,37 @@ def _run(args) -> dict:
         raise InputError(args.videos, "no such folder of videos")
     videos = list(discover_videos(args.videos))  # a folder holding no videos fails here, in one line
     cores = str(args.cores) if args.cores else "all"
-    cmd = [sys.executable, "-m", "snakemake", "-s", str(snakefile), "--cores", cores,
-           "--keep-going", "--rerun-incomplete",
-           *([args.target] if args.target else []), *args.snakemake_args,
-           "--config", f"videos={args.videos}", f"results={args.results}"]
+    base = [sys.executable, "-m", "snakemake", "-s", str(snakefile), "--cores", cores,
+            "--keep-going", "--rerun-incomplete"]
+    conf = ["--config", f"videos={args.videos}", f"results={args.results}"]   # last: --config takes the rest
     try:  # snakemake's stdout joins its stderr, so this command's stdout is the one JSON document
         out_fd = sys.stderr.fileno()
     except (AttributeError, OSError, ValueError):  # a captured stderr (pytest, io.StringIO)
         out_fd = None
+    statures, stature_cfg = None, []
+    if args.stature_from_furniture:
+        from pipeline.world_scale import furniture_statures, write_stature_config
+
+        if any("subject_height_m" in a for a in args.snakemake_args):
+            raise InputError(None, "--stature-from-furniture sets subject_height_m itself: leave yours out")
+        # first pass: up to the objects, whose catalogue fits measure the world's scale
+        subprocess.call([*base, "all_objects", *args.snakemake_args, *conf], stdout=out_fd)
+        statures = furniture_statures(args.results, videos)
+        for v, st in statures.items():
+            print(f"scenemi run: {v}: the furniture fits at {st['median_scale']:.2f} times its real size "
+                  f"({st['objects']} objects): stature {st['subject_height_m']:.2f} m instead of "
+                  f"{st['body_height_m']} m", file=sys.stderr)
+        if statures:
+            stature_cfg = ["--configfile", os.fspath(write_stature_config(
+                statures, Path(args.results) / "stature_from_furniture.json"))]
+    cmd = [*base, *([args.target] if args.target else []), *args.snakemake_args, *stature_cfg, *conf]
     code = subprocess.call(cmd, stdout=out_fd)
     summary = summarize(args.results, videos, target=args.target, returncode=code)
     path = write_summary(summary, Path(args.results) / "summary.json")
     print(f"\nscenemi run: {format_summary(summary)}\nsummary: {path}", file=sys.stderr)
     return {"returncode": code, "results": args.results, "command": cmd[2:], "summary": os.fspath(path),
-            "totals": summary["totals"], "videos": summary["videos"]}
+            "totals": summary["totals"], "videos": summary["videos"],
+            **({} if statures is None else {"statures_from_furniture": statures})}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -118,6 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--results", default="results", help="results folder (default: results)")
     r.add_argument("--cores", type=int, default=None, help="cores snakemake may use (default: all of them)")
     r.add_argument("--target", help="a rule to stop at, e.g. all_frames (default: everything)")
+    r.add_argument("--stature-from-furniture", action="store_true",
+                   help="run up to the objects first; where the catalogue furniture fits at more than 5%% off "
+                        "its real size, rerun from hmr with the stature that agrees with it (docs/scene.md)")
     r.set_defaults(func=_run)
 
     from scenemi.model.cli_model import add_refine_parser, add_sample_parser, add_train_parser

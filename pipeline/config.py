@@ -87,7 +87,8 @@ class Config:
     subject_height_m: float | dict | None = None
     """The person's known stature (sole to head top) in metres, or ``{video name: metres}`` for
     some videos. It fixes the world's metric scale (the monocular scale comes from the body);
-    None: BlazePose's own size (about 1.6 m for every adult)."""
+    None: BlazePose's own size (about 1.6 m for every adult). ``scenemi run
+    --stature-from-furniture`` sets it per video from the catalogue furniture's fitted size."""
     detectors: tuple = ("centernet", "objectron")
     """Learned object detectors of the detect stage (shipped ONNX models in ``stages/models/``),
     merged with the class-agnostic regions that stand on the floor. Empty: regions only."""

@@ -8,8 +8,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from pipeline.paths import Layout
 from pipeline.run_summary import STAGES, format_summary, stages_for, summarize, write_summary
+from scenemi.errors import InputError
 from test_workflow import make_video
 
 REPO = Path(__file__).resolve().parents[1]
@@ -150,3 +153,49 @@ def test_scenemi_run_summarizes_a_good_and_a_broken_video(tmp_path):
     assert re.search(r"broken\s+failed at frames: .*cannot be opened as a video.*\n\s+log: .*frames/broken.log",
                      p.stderr)
     assert "Building DAG of jobs" in p.stderr  # snakemake's progress is shown
+
+
+def test_stature_from_furniture_reruns_the_videos_whose_furniture_disagrees(tmp_path, monkeypatch):
+    """`scenemi run --stature-from-furniture`: a first pass up to the objects; a video whose
+    catalogue furniture fits at 1.08 times its real size gets the stature that agrees with it in
+    a config file for the second pass; one whose furniture fits at its size, or that has no
+    evidence, keeps the world's own scale."""
+    from pipeline import cli
+
+    videos = tmp_path / "videos"
+    videos.mkdir()
+    for name in ("walk", "still", "bare"):
+        make_video(videos / f"{name}.avi", 6, 24)
+    res = tmp_path / "results"
+    lay = Layout(res)
+    evidence = {"walk": {"objects": 3, "median_scale": 1.08, "body_height_m": 1.62, "suggested_subject_height_m": 1.5},
+                "still": {"objects": 2, "median_scale": 1.01, "body_height_m": 1.62, "suggested_subject_height_m": 1.604},
+                "bare": {"objects": 0, "median_scale": None, "body_height_m": 1.62, "suggested_subject_height_m": None}}
+    calls = []
+
+    def snakemake(cmd, stdout=None):
+        calls.append(cmd)
+        if "all_objects" in cmd:            # the first pass leaves each video's objects.json
+            for v, ev in evidence.items():
+                p = lay.objects_json(v)
+                p.parent.mkdir(parents=True, exist_ok=True)
+                p.write_text(json.dumps({"objects": [], "meta": {"world_scale": ev}}))
+        return 0
+    monkeypatch.setattr(subprocess, "call", snakemake)
+    out = cli._run(_args(cli, videos, res, ["--stature-from-furniture"]))
+    assert len(calls) == 2 and "all_objects" in calls[0] and "all_objects" not in calls[1]
+    second = calls[1]
+    cfg = Path(second[second.index("--configfile") + 1])
+    assert second.index("--configfile") < second.index("--config")
+    assert json.loads(cfg.read_text()) == {"subject_height_m": {"walk": 1.5}}
+    assert out["statures_from_furniture"] == {"walk": {"subject_height_m": 1.5, "median_scale": 1.08, "objects": 3,
+                                                       "body_height_m": 1.62}}
+    # a stature of the user's own and this option contradict each other
+    with pytest.raises(InputError, match="subject_height_m"):
+        cli._run(_args(cli, videos, res, ["--stature-from-furniture"], ["--config", "subject_height_m=1.7"]))
+
+
+def _args(cli, videos, res, flags, snakemake_args=()):
+    args = cli.build_parser().parse_args(["run", str(videos), "--results", str(res), *flags])
+    args.snakemake_args = list(snakemake_args)
+    return args
