@@ -508,10 +508,14 @@ def test_external_backend(tmp_path, library):
 
 def test_an_unnamed_object_takes_the_catalogue_shape_that_fits_it(tmp_path, library):
     """Unnamed regions: a catalogue shape of any kind replaces the extruded block only when it fits
-    the mask clearly better (the stool); a plain box keeps its block; a region cut by the
-    picture's edge is not searched."""
+    the mask clearly better (the stool); a plain box keeps its block; a region without evidence
+    that it stands, or cut by the picture's edge, is not searched."""
     root = tmp_path / "video"
     det = _scene(root, library, objects=("box", "stool"))
+    j = json.loads((det / "objects.json").read_text())
+    for o in j["objects"]:                  # the detect stage's floor-lines test saw them standing
+        o["floor_lines"] = "standing"
+    (det / "objects.json").write_text(json.dumps(j))
     rec = run(*_paths(root), library=library)
     box, stool = rec["objects"]
     assert stool["label"] == "stool" and stool["label_source"] == "retrieval"
@@ -521,13 +525,14 @@ def test_an_unnamed_object_takes_the_catalogue_shape_that_fits_it(tmp_path, libr
     assert found["taken"] and found["mask_iou"] >= found["block_mask_iou"] + 0.1
     assert box["label"] == "unknown" and box["source"] == "extruded"
     assert box["fit"]["unknown_search"]["taken"] is False
-    # the same stool, its region marked as cut by the picture's edge: left a block
-    j = json.loads((det / "objects.json").read_text())
-    j["objects"][1]["touches_frame"] = True
-    (det / "objects.json").write_text(json.dumps(j))
-    rec = run(*_paths(root), library=library)
-    assert rec["objects"][1]["source"] == "extruded" and rec["objects"][1]["label"] == "unknown"
-    assert "edge" in rec["objects"][1]["fit"]["unknown_search"]["skipped"]
+    # the same stool with no evidence that it stands, or cut by the picture's edge: left a block
+    for change, why in (({"floor_lines": "undecided"}, "stands"), ({"touches_frame": True}, "edge")):
+        j = json.loads((det / "objects.json").read_text())
+        j["objects"][1].update({"floor_lines": "standing", "touches_frame": False, **change})
+        (det / "objects.json").write_text(json.dumps(j))
+        rec = run(*_paths(root), library=library)
+        assert rec["objects"][1]["source"] == "extruded" and rec["objects"][1]["label"] == "unknown"
+        assert why in rec["objects"][1]["fit"]["unknown_search"]["skipped"]
     # switched off: every unnamed object is a block
     rec = run(*_paths(root), {"objects_unknown_search": False}, library=library)
     assert [o["source"] for o in rec["objects"]] == ["extruded", "extruded"]

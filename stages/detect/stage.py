@@ -4,7 +4,7 @@ Output folder ``out_dir`` (``<results>/<video>/detect/``), published atomically:
 
     objects.json        {"image", "width", "height", "camera_frame", "objects": [{"id", "label",
                          "label_source", "score", "box", "mask", "mask_area", "sources",
-                         "touches_frame"}], "floor_mask", "n_objects", "floor": {...},
+                         "touches_frame", "floor_lines"}], "floor_mask", "n_objects", "floor": {...},
                          "structure": null or [{"box", "verdict", "why", "parallax", "wall"}],
                          "floor_lines": [{"box", "inner_px", "continued_px", "verdict"}],
                          "unseen_dropped": [{"label", "box", "unseen"}], "meta"}
@@ -410,6 +410,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
         tests = R.floor_lines_test(work, floor, [o["mask"] for o in alone], segments)
         for o, t in zip(alone, tests):
             floor_lines.append({"box": [int(round(v / s)) for v in _box(o["mask"])], **t})
+            o["floor_lines"] = t["verdict"]     # "standing": evidence that it stands (the objects stage)
         drop = {id(o) for o, t in zip(alone, tests) if t["verdict"] == "floor"}
         if drop:
             log.info("floor lines: %d of %d unnamed regions are floor (its lines run on through them)",
@@ -436,7 +437,7 @@ def run(segment_dir: str | os.PathLike, camera_json: str | os.PathLike, motion_n
             records.append({"id": o["id"], "label": o["label"], "label_source": o["label_source"],
                             "score": round(float(o["score"]), 4), "box": o["box"], "mask": f"masks/{o['id']}.png",
                             "mask_area": int(o["mask"].sum()), "sources": o["sources"],
-                            "touches_frame": o["touches_frame"]})
+                            "touches_frame": o["touches_frame"], "floor_lines": o.get("floor_lines")})
         cv2.imwrite(str(tmp / "floor.png"), floor_full.astype(np.uint8) * 255)
         cv2.imwrite(str(tmp / "overlay.jpg"), cv2.cvtColor(_overlay(img, floor_full, objs), cv2.COLOR_RGB2BGR),
                     [cv2.IMWRITE_JPEG_QUALITY, 88])

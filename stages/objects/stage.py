@@ -19,8 +19,9 @@ Per object, in this order (objects resting on another one after it):
   every kind are searched the same way (scale within ``objects_unknown_scale_bounds``, 0.8-1.25,
   of their catalogue size); the best replaces the extruded block, and names the object by its
   kind (``label_source`` "retrieval"), when its mask IoU is at least ``objects_unknown_min_iou``
-  (0.6) and ``objects_unknown_margin`` (0.1) above the block's. Regions cut by the picture's edge
-  keep their block. ``fit.unknown_search`` records the verdict.
+  (0.6) and ``objects_unknown_margin`` (0.1) above the block's. Only regions that the detect
+  stage's floor-lines test found standing are searched, and none cut by the picture's edge.
+  ``fit.unknown_search`` records the verdict.
 - **extruded** for the others (box, tv, laptop, speaker, unknown ...; and every object when no
   catalogue is configured): the mask lifted with the depth map to a box standing on what is
   under it (:mod:`.extrude`): the floor, or the top of the object whose mask is right under its
@@ -743,11 +744,19 @@ def _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt, search
     """An object no detector named (a region standing on the floor): its extruded block, unless a
     catalogue shape of any kind fits the mask at least ``objects_unknown_min_iou`` and
     ``objects_unknown_margin`` better than the block (full-resolution mask IoU); then that shape,
-    labelled with its kind. A region cut by the picture's edge is not searched: a mask with an open
-    side fits nearly anything (a chair at IoU 0.89 on a floor patch at the bottom of scene_side)."""
+    labelled with its kind. Only a region that detect's floor-lines test found standing is
+    searched, and not one cut by the picture's edge: a mask with an open side fits nearly anything
+    (a chair at IoU 0.89 on a floor patch at the bottom of scene_side)."""
     rec, shape, params = _extruded(oid, "unknown", None, mask, hidden, cam, depth, base_z)
     if o.get("touches_frame"):
         rec["fit"]["unknown_search"] = {"skipped": "the region touches the picture's edge"}
+        return rec, shape, params
+    if o.get("floor_lines") != "standing":
+        # a shape of furniture needs evidence that something stands there: the detect stage's
+        # floor-lines test found the region's own upright or crossing edges. Undecided regions
+        # (too few lines) were all false on the rendered clips (pan's cloud-floor patches became
+        # a bedside table, two of scene_side's an armchair), the real ones all "standing"
+        rec["fit"]["unknown_search"] = {"skipped": f"no evidence that it stands (floor lines: {o.get('floor_lines')})"}
         return rec, shape, params
     block_iou, _ = _full_iou(cam, shape, params, base_z, mask, hidden)
     every = {**opt, "objects_max_candidates": len(shapes)}
