@@ -591,12 +591,13 @@ def test_shading_tells_a_chair_from_the_same_chair_turned(library):
 def test_catalogue_fits_say_how_large_the_world_is(caplog):
     """Furniture fitted at 1.10-1.12 times its real size says the world is about 11% too large and
     the person about 11% shorter than the world's scale assumed; an object at the search's scale
-    bound or of a kind the search guessed does not count, and one object is no evidence."""
+    bound, of a kind the search guessed or fitted poorly does not count, and one object is no
+    evidence."""
     from stages.objects.stage import scale_evidence
 
-    def rec(scale, src="catalogue", how="objectron"):
-        return {"source": src, "scale": scale, "label_source": how}
-    records = [rec(1.10), rec(1.12), rec(0.7), rec(1.0, how="retrieval"), rec(1.0, src="extruded")]
+    def rec(scale, src="catalogue", how="objectron", iou=0.85):
+        return {"source": src, "scale": scale, "label_source": how, "mask_iou": iou}
+    records = [rec(1.10), rec(1.12), rec(0.7), rec(1.0, how="retrieval"), rec(1.0, src="extruded"), rec(0.9, iou=0.4)]
     with caplog.at_level(logging.WARNING, logger="stages.objects"):
         ev = scale_evidence(records, 1.65, (0.7, 1.4), logging.getLogger("stages.objects"))
     assert ev["objects"] == 2 and ev["median_scale"] == pytest.approx(1.11)

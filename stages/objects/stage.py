@@ -103,9 +103,11 @@ DEFAULTS = {
     "objects_unknown_scale_bounds": [0.8, 1.25],  # ... near its catalogue size
 }
 #: The world-scale evidence of the catalogue fits (:func:`scale_evidence`): at least this many
-#: detector-named catalogue objects, none pinned at the search's scale bounds (within this
-#: factor of them); a median scale off 1 by more than ``SCALE_WARN`` is logged as a warning.
+#: detector-named catalogue objects fitted at this mask IoU at least, none pinned at the search's
+#: scale bounds (within this factor of them); a median scale off 1 by more than ``SCALE_WARN``
+#: is logged as a warning.
 SCALE_MIN_OBJECTS = 2
+SCALE_MIN_IOU = 0.6
 SCALE_PINNED = 1.02
 SCALE_WARN = 0.05
 #: Labels that are not objects of the scene.
@@ -426,13 +428,15 @@ def scale_evidence(records: list[dict], body_height_m: float | None, scale_bound
     and the search scales it (``scale``) to match its mask in this world, whose metric scale comes
     from the person (``subject_height_m`` or BlazePose's own size, about 1.6 m for everyone). If
     the world is k times too large, the furniture fits at about k times its size. Only objects a
-    detector named count (an unnamed one's kind is the search's guess), and none whose scale sits
-    at the search's bounds. Returns ``{"objects", "scales", "median_scale", "body_height_m",
+    detector named count (an unnamed one's kind is the search's guess), fitted well (mask IoU at
+    least ``SCALE_MIN_IOU``: a poor fit's scale says nothing), and none whose scale sits at the
+    search's bounds. Returns ``{"objects", "scales", "median_scale", "body_height_m",
     "suggested_subject_height_m"}`` (the last two and the median None without evidence). Not
     applied: the stature is the world's scale; this tells the user when the two disagree."""
     lo, hi = (float(v) for v in scale_bounds)
     scales = [float(r["scale"]) for r in records
               if r["source"] == "catalogue" and r.get("label_source") != "retrieval"
+              and float(r.get("mask_iou") or 0.0) >= SCALE_MIN_IOU
               and lo * SCALE_PINNED < float(r["scale"]) < hi / SCALE_PINNED]
     out = {"objects": len(scales), "scales": [round(v, 4) for v in scales], "median_scale": None,
            "body_height_m": None if body_height_m is None else round(float(body_height_m), 4),
