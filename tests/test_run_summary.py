@@ -168,9 +168,13 @@ def test_stature_from_furniture_reruns_the_videos_whose_furniture_disagrees(tmp_
         make_video(videos / f"{name}.avi", 6, 24)
     res = tmp_path / "results"
     lay = Layout(res)
-    evidence = {"walk": {"objects": 3, "median_scale": 1.08, "body_height_m": 1.62, "suggested_subject_height_m": 1.5},
-                "still": {"objects": 2, "median_scale": 1.01, "body_height_m": 1.62, "suggested_subject_height_m": 1.604},
-                "bare": {"objects": 0, "median_scale": None, "body_height_m": 1.62, "suggested_subject_height_m": None}}
+    # meta.world_scale as stages.objects.stage.scale_evidence writes it
+    from stages.objects.stage import scale_evidence
+
+    def ev(*scales):
+        return scale_evidence([{"source": "catalogue", "scale": k, "label_source": "objectron", "mask_iou": 0.9}
+                               for k in scales], 1.62, (0.7, 1.4))
+    evidence = {"walk": ev(1.07, 1.08, 1.09), "still": ev(1.0, 1.02), "bare": ev()}
     calls = []
 
     def snakemake(cmd, stdout=None):

@@ -530,24 +530,24 @@ def retrieve(target: Target, shapes, kind: str, *, yaw_steps: int = SEARCH["yaw_
     """The best catalogue shape and pose for an object of ``kind`` (see the module doc).
 
     ``shapes``: every catalogue :class:`Shape`; those of ``NEAR_KINDS[kind]`` are tried (a near
-    kind's score is lowered by ``near_kind_penalty``), or all of them for :data:`ANY_KIND`.
+    kind's score is lowered by ``near_kind_penalty``), or all of them for :data:`ANY_KIND`
+    (``max_candidates`` does not cut them).
     Among the refined fits within ``SEARCH["shading_band"]`` of the best score, the one whose
     normals best explain the shading in the mask wins (:func:`shading_choice`; only with a plate in
     the target). Returns (best :class:`Fit` or None when no shape is of those kinds, a ranking of
     the coarse stage: ``[{id, kind, score}]``)."""
-    if kind == ANY_KIND:
-        kinds = tuple(dict.fromkeys(s.kind for s in shapes))
-        cands = list(shapes)[:max_candidates]
+    if kind == ANY_KIND:        # the kind is what is sought: every shape, none preferred
+        cands, preferred = list(shapes), None
     else:
         kinds = NEAR_KINDS.get(kind, (kind,))
-        cands = _size_order(shapes, kinds, target)[:max_candidates]
+        cands, preferred = _size_order(shapes, kinds, target)[:max_candidates], kinds[0]
     if not cands:
         return None, []
     t0, e0 = time.perf_counter(), target.evals
     lb = (math.log(scale_bounds[0]), math.log(scale_bounds[1]))
     coarse_res = []
     for s in cands:
-        pen = 0.0 if kind == ANY_KIND or s.kind == kinds[0] else near_kind_penalty
+        pen = 0.0 if preferred is None or s.kind == preferred else near_kind_penalty
         ranked = coarse(target, s, yaw_steps, 0.0, lb)
         coarse_res.append((ranked[0][0][0] - pen, pen, s, ranked))
     coarse_res.sort(key=lambda t: -t[0])

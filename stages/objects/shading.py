@@ -47,10 +47,6 @@ class ShadingTarget:
     cols: np.ndarray
     colours: np.ndarray         # (n, 3) float: the plate's colours there
 
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.cam.height, self.cam.width
-
 
 def make_shading_target(cam: Camera, plate: np.ndarray, mask: np.ndarray, ignore: np.ndarray | None = None,
                         max_side: int = MAX_SIDE, erode_px: int = ERODE_PX) -> ShadingTarget | None:

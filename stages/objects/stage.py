@@ -431,8 +431,10 @@ def scale_evidence(records: list[dict], body_height_m: float | None, scale_bound
     detector named count (an unnamed one's kind is the search's guess), fitted well (mask IoU at
     least ``SCALE_MIN_IOU``: a poor fit's scale says nothing), and none whose scale sits at the
     search's bounds. Returns ``{"objects", "scales", "median_scale", "body_height_m",
-    "suggested_subject_height_m"}`` (the last two and the median None without evidence). Not
-    applied: the stature is the world's scale; this tells the user when the two disagree."""
+    "suggested_subject_height_m", "disagrees"}`` (the median and the suggestion None without
+    evidence; ``disagrees``: the median is more than ``SCALE_WARN`` off 1). Not applied: the
+    stature is the world's scale; this tells the user when the two disagree
+    (:mod:`pipeline.world_scale` acts on it)."""
     lo, hi = (float(v) for v in scale_bounds)
     scales = [float(r["scale"]) for r in records
               if r["source"] == "catalogue" and r.get("label_source") != "retrieval"
@@ -440,14 +442,15 @@ def scale_evidence(records: list[dict], body_height_m: float | None, scale_bound
               and lo * SCALE_PINNED < float(r["scale"]) < hi / SCALE_PINNED]
     out = {"objects": len(scales), "scales": [round(v, 4) for v in scales], "median_scale": None,
            "body_height_m": None if body_height_m is None else round(float(body_height_m), 4),
-           "suggested_subject_height_m": None}
+           "suggested_subject_height_m": None, "disagrees": False}
     if len(scales) < SCALE_MIN_OBJECTS:
         return out
     k = float(np.median(scales))
     out["median_scale"] = round(k, 4)
+    out["disagrees"] = abs(k - 1.0) > SCALE_WARN
     if body_height_m is not None:
         out["suggested_subject_height_m"] = round(float(body_height_m) / k, 3)
-    if log is not None and abs(k - 1.0) > SCALE_WARN:
+    if log is not None and out["disagrees"]:
         log.warning("the %d catalogue objects fit at a median %.2f times their real size: the world (its scale "
                     "from the person%s) may be %d%% too %s%s", len(scales), k,
                     "" if body_height_m is None else f", {body_height_m:.2f} m tall", round(100 * abs(k - 1.0)),
@@ -763,12 +766,11 @@ def _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt, search
         rec["fit"]["unknown_search"] = {"skipped": f"no evidence that it stands (floor lines: {o.get('floor_lines')})"}
         return rec, shape, params
     block_iou, _ = _full_iou(cam, shape, params, base_z, mask, hidden)
-    every = {**opt, "objects_max_candidates": len(shapes)}
     # a shape of a guessed kind explains the object only near its real size: false objects (floor
     # patches) took an armchair or a chair at the search's 0.7 bound on scene_side and pan
     near = {**search_kw, "scale_bounds": tuple(float(v) for v in opt["objects_unknown_scale_bounds"])}
     crec, cshape, cparams = _catalogue(o, oid, "unknown", rt.ANY_KIND, mask, hidden, cam, depth, free, shapes,
-                                       base_z, every, near, log, plate=plate)
+                                       base_z, opt, near, log, plate=plate)
     if crec["source"] != "catalogue":
         rec["fit"]["unknown_search"] = {"skipped": crec["fit"].get("fallback_from_catalogue")}
         return rec, shape, params
