@@ -2,6 +2,7 @@
 
     python benchmarks/scene.py --results DIR [--clips NAME|GLOB ...] [--truth DIR] [--out JSON]
                                [--no-body] [--strict]
+    python benchmarks/scene.py --write-holdout-catalogue NPZ [--clips ...] [--truth DIR]
 
 Reads what the workflow left for each clip, ``<results>/<clip>/scene/objects.json`` (the
 ``scene/`` contract of the scene stages: per object ``label``, ``pose`` 4x4 object -> world,
@@ -57,6 +58,12 @@ Per clip (constants in :data:`CONSTANTS`):
 
 Prints a Markdown table (one row per clip, then one per matched object); ``--out`` writes the
 rows as JSON; ``--strict`` exits 1 when a clip fails a check or has no results.
+
+**Furniture it has never seen.** The rendered rooms are furnished from the shipped catalogue
+itself, so retrieval there can find each item's exact mesh: an in-distribution test that
+flatters it (a real room's sofa is in no catalogue). ``--write-holdout-catalogue NPZ`` writes
+the shipped catalogue without the clips' own items (:func:`holdout_catalogue`); the workflow run
+with ``--config furniture=NPZ`` and then benchmarked gives the held-out figures (docs/scene.md).
 """
 from __future__ import annotations
 
@@ -442,6 +449,21 @@ def select_clips(tokens, truth_dir: Path) -> list[str]:
     return out
 
 
+def holdout_catalogue(out: Path, clips, truth: Path = TRUTH, source: Path | None = None) -> list[str]:
+    """Write the catalogue ``source`` (default: the shipped one) without the items the ``clips``'
+    truths place (their ``catalogue_id``) to ``out`` (a cache ``.npz`` the objects stage's
+    ``furniture`` key reads); returns the ids left out."""
+    from scenemi.data.rooms import FurnitureLibrary
+
+    held = sorted({str(o["catalogue_id"]) for c in clips
+                   for o in json.loads((truth / f"{c}.scene.json").read_text())["objects"]
+                   if o.get("catalogue_id") is not None})
+    lib = FurnitureLibrary.open(source)
+    kept = [it for it in lib if it.id not in held]
+    FurnitureLibrary(kept, lib.skipped, {**lib.info, "held_out": held}).save(out)
+    return held
+
+
 def _jsonable(x):
     if isinstance(x, dict):
         return {k: _jsonable(v) for k, v in x.items()}
@@ -456,16 +478,25 @@ def _jsonable(x):
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--results", type=Path, required=True, help="the workflow's results folder")
+    ap.add_argument("--results", type=Path, help="the workflow's results folder")
     ap.add_argument("--clips", nargs="+", help="clip names or globs (default: every <truth>/*.scene.json)")
     ap.add_argument("--truth", type=Path, default=TRUTH, help="ground-truth folder (default: samples/ground_truth)")
     ap.add_argument("--out", type=Path, help="write the rows as JSON here")
     ap.add_argument("--no-body", action="store_true", help="skip the body-inside-scene fraction")
     ap.add_argument("--strict", action="store_true", help="exit 1 when a clip is missing or fails a check")
+    ap.add_argument("--write-holdout-catalogue", type=Path, metavar="NPZ",
+                    help="write the shipped catalogue without the clips' own items here, and stop")
     args = ap.parse_args(argv)
     clips = select_clips(args.clips, args.truth)
     if not clips:
         raise SystemExit(f"scene.py: error: no <clip>.scene.json in {args.truth}")
+    if args.write_holdout_catalogue:
+        held = holdout_catalogue(args.write_holdout_catalogue, clips, args.truth)
+        print(f"wrote {args.write_holdout_catalogue}: the shipped catalogue without items {', '.join(held)} "
+              f"(the furniture of {', '.join(clips)})")
+        return 0
+    if args.results is None:
+        ap.error("--results is required (or --write-holdout-catalogue)")
     body = None
     if not args.no_body:
         from scenemi.core.body import BodyModel

@@ -328,3 +328,22 @@ def test_evaluate_clip_sees_a_body_inside_the_reconstruction(tmp_path):
     assert r["body_inside_frac"] == 1.0
     chair = {o["true_id"]: o for o in r["objects"]}["chair"]
     assert chair["centre_err_h_m"] == pytest.approx(0.2)
+
+
+def test_holdout_catalogue_leaves_out_exactly_the_rooms_items(tmp_path, capsys):
+    """The held-out catalogue (the rendered rooms judged on furniture the search has never seen)
+    holds every shipped item but the ones the truths place, and the objects stage reads it."""
+    from scenemi.data.rooms import FurnitureLibrary
+
+    full = FurnitureLibrary.open()
+    placed = {str(o["catalogue_id"]) for c in ("scene_room", "scene_side")
+              for o in json.loads((bs.TRUTH / f"{c}.scene.json").read_text())["objects"] if o.get("catalogue_id")}
+    assert len(placed) == 7                                     # the box is built, not a catalogue item
+    out = tmp_path / "holdout.npz"
+    assert bs.main(["--write-holdout-catalogue", str(out), "--clips", "scene_room", "scene_side"]) == 0
+    assert "without items" in capsys.readouterr().out
+    held = FurnitureLibrary.open(out)
+    assert {it.id for it in held} == {it.id for it in full} - placed
+    assert held.info["held_out"] == sorted(placed)
+    kept = next(it for it in held)
+    assert np.array_equal(kept.vertices, full[kept.id].vertices)
