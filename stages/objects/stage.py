@@ -452,11 +452,14 @@ def scale_evidence(records: list[dict], body_height_m: float | None, scale_bound
         out["suggested_subject_height_m"] = round(float(body_height_m) / k, 3)
     if log is not None and out["disagrees"]:
         log.warning("the %d catalogue objects fit at a median %.2f times their real size: the world (its scale "
-                    "from the person%s) may be %d%% too %s%s", len(scales), k,
+                    "from the person%s) may be %d%% too %s%s%s", len(scales), k,
                     "" if body_height_m is None else f", {body_height_m:.2f} m tall", round(100 * abs(k - 1.0)),
                     "large" if k > 1 else "small",
                     "" if body_height_m is None else
-                    f"; a person of {body_height_m / k:.2f} m would agree with them (config subject_height_m)")
+                    f"; a person of {body_height_m / k:.2f} m would agree with them (config subject_height_m)",
+                    # measured with the rendered rooms' own items held out: a catalogue item of
+                    # another size fits at another scale (a right world called 18% too small)
+                    "; this holds only if the furniture is the catalogue's own, not just of its kinds")
     return out
 
 
