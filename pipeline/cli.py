@@ -137,7 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--target", help="a rule to stop at, e.g. all_frames (default: everything)")
     r.add_argument("--stature-from-furniture", action="store_true",
                    help="run up to the objects first; where the catalogue furniture fits at more than 5%% off "
-                        "its real size, rerun from hmr with the stature that agrees with it (docs/scene.md)")
+                        "its real size, rerun from hmr with the stature that agrees with it; only for rooms whose "
+                        "furniture is the catalogue's own (docs/scene.md)")
     r.set_defaults(func=_run)
 
     from scenemi.model.cli_model import add_refine_parser, add_sample_parser, add_train_parser
