@@ -601,6 +601,9 @@ def test_catalogue_fits_say_how_large_the_world_is(caplog):
     with caplog.at_level(logging.WARNING, logger="stages.objects"):
         ev = scale_evidence(records, 1.65, (0.7, 1.4), logging.getLogger("stages.objects"))
     assert ev["objects"] == 2 and ev["median_scale"] == pytest.approx(1.11)
+    # a detected seat renamed by the near kind that fitted it counts (a detector saw it)
+    renamed = {**rec(1.11, how="retrieval"), "detector_label": "chair"}
+    assert scale_evidence(records + [renamed], 1.65, (0.7, 1.4))["objects"] == 3
     assert ev["suggested_subject_height_m"] == pytest.approx(1.65 / 1.11, abs=1e-3)
     assert "11% too large" in caplog.text and "1.49 m" in caplog.text
     one = scale_evidence(records[:1], 1.65, (0.7, 1.4))
@@ -610,3 +613,22 @@ def test_catalogue_fits_say_how_large_the_world_is(caplog):
     with caplog.at_level(logging.WARNING, logger="stages.objects"):
         ev = scale_evidence([rec(0.99), rec(1.02)], 1.5, (0.7, 1.4), logging.getLogger("stages.objects"))
     assert ev["median_scale"] == pytest.approx(1.005) and not caplog.text
+
+
+def test_a_near_kind_that_fits_better_names_the_object(tmp_path, library):
+    """A stool the detector called a chair: the stool mesh (a near kind of the chair) fits its
+    mask better than the chair despite the near-kind penalty, so the object is a stool, and the
+    detector's label is kept beside it."""
+    root = tmp_path / "video"
+    det = _scene(root, library, objects=("stool",))
+    j = json.loads((det / "objects.json").read_text())
+    j["objects"][0]["label"] = "chair"
+    (det / "objects.json").write_text(json.dumps(j))
+    (stool,) = run(*_paths(root), library=library)["objects"]
+    assert stool["source"] == "catalogue" and stool["catalogue_id"] == "s1"
+    assert stool["label"] == "stool" and stool["detector_label"] == "chair" and stool["label_source"] == "retrieval"
+    # named right, nothing changes
+    j["objects"][0]["label"] = "stool"
+    (det / "objects.json").write_text(json.dumps(j))
+    (stool,) = run(*_paths(root), library=library)["objects"]
+    assert stool["label"] == "stool" and "detector_label" not in stool and stool["label_source"] == "test"

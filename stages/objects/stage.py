@@ -14,7 +14,8 @@ Per object, in this order (objects resting on another one after it):
   kinds, each turned, scaled and moved on the floor until its projection best matches the mask,
   the pixels hidden by the person or a nearer object not held against it, a candidate that
   enters the body's swept volume penalised. A best IoU under ``objects_min_iou`` falls back to
-  the extrusion.
+  the extrusion. When a near kind wins (a sofa mesh for Objectron's "Chair"), it names the object
+  (``label_source`` "retrieval", ``detector_label`` the detector's).
 - **unknown** (a region standing on the floor that no detector named): the catalogue shapes of
   every kind are searched the same way (scale within ``objects_unknown_scale_bounds``, 0.8-1.25,
   of their catalogue size); the best replaces the extruded block, and names the object by its
@@ -35,7 +36,7 @@ something no placed object carries, a ``support`` box of the right height under 
 
 Outputs in ``out_dir`` (written into a temporary sibling folder, renamed into place at the end)::
 
-    objects.json   {"frame": "world", "objects": [{id, label, label_source, source, catalogue_id,
+    objects.json   {"frame": "world", "objects": [{id, label, label_source, [detector_label], source, catalogue_id,
                     catalogue_name, score, mask_iou, pose (4x4 object -> world), yaw_deg, scale,
                     size [w, d, h], centre [x, y, z], base_z, top_z, on, mesh, fit {...}}],
                     "meta": {...}}
@@ -428,7 +429,8 @@ def scale_evidence(records: list[dict], body_height_m: float | None, scale_bound
     and the search scales it (``scale``) to match its mask in this world, whose metric scale comes
     from the person (``subject_height_m`` or BlazePose's own size, about 1.6 m for everyone). If
     the world is k times too large, the furniture fits at about k times its size. Only objects a
-    detector named count (an unnamed one's kind is the search's guess), fitted well (mask IoU at
+    detector named count (an unnamed one's kind is the search's guess; one renamed by a near
+    kind still counts: a detector saw a seat there), fitted well (mask IoU at
     least ``SCALE_MIN_IOU``: a poor fit's scale says nothing), and none whose scale sits at the
     search's bounds. Returns ``{"objects", "scales", "median_scale", "body_height_m",
     "suggested_subject_height_m", "disagrees"}`` (the median and the suggestion None without
@@ -437,7 +439,7 @@ def scale_evidence(records: list[dict], body_height_m: float | None, scale_bound
     (:mod:`pipeline.world_scale` acts on it)."""
     lo, hi = (float(v) for v in scale_bounds)
     scales = [float(r["scale"]) for r in records
-              if r["source"] == "catalogue" and r.get("label_source") != "retrieval"
+              if r["source"] == "catalogue" and (r.get("label_source") != "retrieval" or r.get("detector_label"))
               and float(r.get("mask_iou") or 0.0) >= SCALE_MIN_IOU
               and lo * SCALE_PINNED < float(r["scale"]) < hi / SCALE_PINNED]
     out = {"objects": len(scales), "scales": [round(v, 4) for v in scales], "median_scale": None,
@@ -746,7 +748,12 @@ def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base
            "ms_per_eval": round(1e3 * best.seconds / max(best.evals, 1), 3), "contact": target.contact_method,
            "trusted_sides": [s for s, t in zip(("left", "right", "top", "bottom"), target.trusted) if t],
            "kind": kind, "ranking": ranking[:5], "yaw_prior": prior_rec, "shading": best.shading}
-    rec = _record(oid, label, "catalogue", best.shape, best.params, base_z, fit=fit)
+    # a near kind that fits clearly better (its score carries the near-kind penalty) names the
+    # object: the detectors cannot tell seats apart (Objectron calls a sofa "Chair")
+    named = best.shape.kind if kind != rt.ANY_KIND and best.shape.kind != kind else label
+    rec = _record(oid, named, "catalogue", best.shape, best.params, base_z, fit=fit)
+    if named != label:
+        rec["detector_label"] = label
     return rec, best.shape, best.params
 
 
