@@ -53,6 +53,7 @@ sibling of ``detect/``, or ``occlusion=`` a mask PNG) cover the pixel in at leas
 """
 from __future__ import annotations
 
+import copy
 import json
 import logging
 import math
@@ -720,14 +721,22 @@ def chair_yaw_prior(plate_bgr, mask: np.ndarray, box, cam, opt: dict, oid: str, 
     return rec, prior
 
 
-def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base_z, opt, search_kw, log, plate=None):
+def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base_z, opt, search_kw, log, plate=None,
+               block=None):
+    """The catalogue fit of one object, or its extruded block when there is none (``block``: that
+    block already made, as (record, shape, params); its record is copied, not changed)."""
+    def fallback():
+        if block is None:
+            return _extruded(oid, label, kind, mask, hidden, cam, depth, base_z)
+        return copy.deepcopy(block[0]), block[1], block[2]
+
     try:
         target = rt.make_target(cam, mask, hidden, depth, free, base_z=base_z,
                                 max_side=int(opt["objects_render_max_side"]),
                                 collision_weight=float(opt["objects_collision_weight"]), plate=plate)
     except ValueError as exc:                   # too small at the search resolution, no contact
         log.info("%s %s: no silhouette search (%s): extruded instead", oid, label, exc)
-        rec, shape, params = _extruded(oid, label, kind, mask, hidden, cam, depth, base_z)
+        rec, shape, params = fallback()
         rec["fit"]["fallback_from_catalogue"] = str(exc)
         return rec, shape, params
     prior_rec = None
@@ -740,7 +749,7 @@ def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base
         why = "no catalogue item of that kind" if best is None else \
             f"best catalogue fit {best.shape.id} has IoU {best.iou:.2f} < objects_min_iou"
         log.info("%s %s: %s: extruded instead", oid, label, why)
-        rec, shape, params = _extruded(oid, label, kind, mask, hidden, cam, depth, base_z)
+        rec, shape, params = fallback()
         rec["fit"]["fallback_from_catalogue"] = why
         return rec, shape, params
     fit = {"method": "silhouette", "score": round(float(best.score), 4), "search_iou": round(float(best.iou), 4),
@@ -780,7 +789,7 @@ def _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt, search
     # patches) took an armchair or a chair at the search's 0.7 bound on scene_side and pan
     near = {**search_kw, "scale_bounds": tuple(float(v) for v in opt["objects_unknown_scale_bounds"])}
     crec, cshape, cparams = _catalogue(o, oid, "unknown", rt.ANY_KIND, mask, hidden, cam, depth, free, shapes,
-                                       base_z, opt, near, log, plate=plate)
+                                       base_z, opt, near, log, plate=plate, block=(rec, shape, params))
     if crec["source"] != "catalogue":
         rec["fit"]["unknown_search"] = {"skipped": crec["fit"].get("fallback_from_catalogue")}
         return rec, shape, params
