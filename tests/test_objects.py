@@ -60,29 +60,39 @@ def library() -> FurnitureLibrary:
     return FurnitureLibrary(items)
 
 
-def _raycast(cam: Camera, meshes, floor: bool = True):
-    """(ids (H, W) int: index of the mesh hit, -1 floor, -2 nothing; depth (H, W) along the camera
-    axis) of world-frame meshes [(V, F)], by open3d ray casting."""
+def _cast(cam: Camera, meshes, floor: bool = False):
+    """One ray per pixel of ``cam`` at world-frame meshes [(V, F)] (and the floor z = 0), by open3d
+    ray casting: (geometry index per pixel (H, W): the mesh's place in ``meshes``, -1 the floor,
+    -2 nothing; hit distance (H, W), one unit = one metre of camera depth; face normals (H, W, 3);
+    the rays' directions (H, W, 3))."""
     import open3d as o3d
 
     rc = o3d.t.geometry.RaycastingScene()
-    gid = []
-    for V, Fc in meshes:
-        gid.append(rc.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(Fc, np.uint32))))
+    gid = [rc.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(Fc, np.uint32)))
+           for V, Fc in meshes]
+    fid = None
     if floor:
         fv = np.array([[-50, -50, 0], [50, -50, 0], [50, 50, 0], [-50, 50, 0]], np.float32)
         fid = rc.add_triangles(o3d.core.Tensor(fv), o3d.core.Tensor(np.array([[0, 1, 2], [0, 2, 3]], np.uint32)))
     u, v = np.meshgrid(np.arange(W), np.arange(H))
-    d = cam.rays(np.stack([u.ravel(), v.ravel()], 1))       # one unit = one metre of camera depth
+    d = cam.rays(np.stack([u.ravel(), v.ravel()], 1))
     rays = np.concatenate([np.broadcast_to(cam.centre, d.shape), d], 1).astype(np.float32)
     ans = rc.cast_rays(o3d.core.Tensor(rays))
     t = ans["t_hit"].numpy().reshape(H, W)
     g = ans["geometry_ids"].numpy().reshape(H, W).astype(np.int64)
     ids = np.full((H, W), -2)
     for i, k in enumerate(gid):
-        ids[g == k] = i
-    if floor:
+        ids[(g == k) & np.isfinite(t)] = i
+    if fid is not None:
         ids[(g == fid) & np.isfinite(t)] = -1
+    normals = ans["primitive_normals"].numpy().reshape(H, W, 3).astype(np.float64)
+    return ids, t, normals, d.reshape(H, W, 3)
+
+
+def _raycast(cam: Camera, meshes, floor: bool = True):
+    """(ids (H, W) int: index of the mesh hit, -1 floor, -2 nothing; depth (H, W) along the camera
+    axis) of world-frame meshes [(V, F)]."""
+    ids, t, _, _ = _cast(cam, meshes, floor)
     return ids, np.where(np.isfinite(t), t, np.nan).astype(np.float32)
 
 
@@ -540,19 +550,10 @@ def test_an_unnamed_object_takes_the_catalogue_shape_that_fits_it(tmp_path, libr
 
 def _shaded_plate(cam: Camera, mesh, light=(0.4, -0.7, 0.6), albedo=(180.0, 120.0, 60.0)):
     """(plate BGR float (H, W, 3), mask) of one world-frame mesh on grey, shaded by a distant
-    light in the first-order model (0.55 + 0.4 n.l, no clamp), by open3d ray casting."""
-    import open3d as o3d
-
-    rc = o3d.t.geometry.RaycastingScene()
-    V, Fc = mesh
-    rc.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(Fc, np.uint32)))
-    u, v = np.meshgrid(np.arange(W), np.arange(H))
-    d = cam.rays(np.stack([u.ravel(), v.ravel()], 1))
-    rays = np.concatenate([np.broadcast_to(cam.centre, d.shape), d], 1).astype(np.float32)
-    ans = rc.cast_rays(o3d.core.Tensor(rays))
-    hit = np.isfinite(ans["t_hit"].numpy()).reshape(H, W)
-    n = ans["primitive_normals"].numpy().reshape(H, W, 3).astype(np.float64)
-    n *= np.where((n * d.reshape(H, W, 3)).sum(-1, keepdims=True) > 0, -1.0, 1.0)     # toward the camera
+    light in the first-order model (0.55 + 0.4 n.l, no clamp)."""
+    ids, _, n, d = _cast(cam, [mesh])
+    hit = ids == 0
+    n *= np.where((n * d).sum(-1, keepdims=True) > 0, -1.0, 1.0)     # toward the camera
     lvec = np.asarray(light, float) / np.linalg.norm(light)
     shade = 0.55 + 0.4 * (n @ lvec)
     plate = np.full((H, W, 3), 90.0)
