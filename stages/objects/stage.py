@@ -757,11 +757,12 @@ def _catalogue(o, oid, label, kind, mask, hidden, cam, depth, free, shapes, base
            "ms_per_eval": round(1e3 * best.seconds / max(best.evals, 1), 3), "contact": target.contact_method,
            "trusted_sides": [s for s, t in zip(("left", "right", "top", "bottom"), target.trusted) if t],
            "kind": kind, "ranking": ranking[:5], "yaw_prior": prior_rec, "shading": best.shading}
-    # a near kind that fits clearly better (its score carries the near-kind penalty) names the
-    # object: the detectors cannot tell seats apart (Objectron calls a sofa "Chair")
-    named = best.shape.kind if kind != rt.ANY_KIND and best.shape.kind != kind else label
+    # the kind that fits names the object: an unnamed one's (ANY_KIND), or a near kind that fits
+    # clearly better (its score carries the near-kind penalty): the detectors cannot tell seats
+    # apart (Objectron calls a sofa "Chair")
+    named = label if best.shape.kind == kind else best.shape.kind
     rec = _record(oid, named, "catalogue", best.shape, best.params, base_z, fit=fit)
-    if named != label:
+    if named != label and kind != rt.ANY_KIND:
         rec["detector_label"] = label
     return rec, best.shape, best.params
 
@@ -802,7 +803,6 @@ def _unknown(o, oid, mask, hidden, cam, depth, free, shapes, base_z, opt, search
     if not taken:
         rec["fit"]["unknown_search"] = verdict
         return rec, shape, params
-    crec["label"] = cshape.kind
     crec["fit"]["unknown_search"] = verdict
     return crec, cshape, cparams
 
