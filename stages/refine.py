@@ -2,7 +2,9 @@
 
 Reads ``keyframes/keyframes.npz`` (its ``valid`` marks the key frames) and ``scene/sdf.npz``;
 runs :func:`scenemi.inbetween` (the noisy-keyframe sampler: T* = 20, guidance 2.5, windows of 121
-frames, autoregressive with the last 60 frames reused; on a GPU when one is present) and writes:
+frames, autoregressive with the last 60 frames reused; on a GPU when one is present), then follows
+the key file's pre-filtered poses below about 1.5 Hz on the frames where the raw motion is valid
+(``refine_follow_sigma``, :func:`scenemi.model.refine.follow_evidence`), and writes:
 
 - ``refine/motion.npz`` (the motion format; ``meta`` says which sampler ran: steps, eta, T*,
   guidance, seed, model, windows) and ``refine/motion.bvh``;
@@ -44,8 +46,10 @@ def load_scene_or_none(path, use: bool, log: logging.Logger):
     return load_scene(path)
 
 
-def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger) -> Motion:
-    """:func:`scenemi.inbetween` on the key poses of ``keys`` (its valid frames), whole timeline."""
+def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger, observed: np.ndarray | None = None) -> Motion:
+    """:func:`scenemi.inbetween` on the key poses of ``keys`` (its valid frames), whole timeline;
+    with ``refine_follow_sigma``, it then follows ``keys``' pre-filtered poses on the frames
+    ``observed`` (the raw motion's valid ones)."""
     from scenemi.model.refine import inbetween_noisy_keys
 
     k = np.flatnonzero(keys.valid)
@@ -61,7 +65,8 @@ def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger) -> Motion:
                                seed=int(cfg["refine_seed"]), skeleton=keys.skeleton, progress=False,
                                collision_guidance=float(cfg["refine_collision_guidance"]),
                                floor_contact=bool(cfg["refine_floor_contact"]),
-                               key_validation=bool(cfg["refine_key_validation"]))
+                               key_validation=bool(cfg["refine_key_validation"]),
+                               follow_sigma=float(cfg["refine_follow_sigma"]), observed=observed)
     secs = time.perf_counter() - t0
     out.meta.update({"device": device, "seconds": round(secs, 2),
                      "sampler": f"{'DDPM, all' if int(cfg['refine_steps']) >= 1000 else 'DDIM respaced,'} "
@@ -69,6 +74,11 @@ def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger) -> Motion:
                                 f"T* {out.meta.get('t_star')}, guidance {float(cfg['refine_guidance']):g}"})
     log.info("SceneMI: %d frames, %d keys, %d window(s) on %s in %.1f s (%s; scene: %s)", len(keys), k.size,
              out.meta.get("windows", 0), device, secs, out.meta["sampler"], out.meta.get("scene"))
+    if out.meta.get("follow"):
+        f = out.meta["follow"]
+        log.info("then followed the raw motion below a Gaussian of %g frames on %.0f%% of its frames: root moved "
+                 "%.1f cm, joints turned %.1f deg on average", f["sigma_frames"], 100 * f["observed_fraction"],
+                 100 * f["root_shift_m_mean"], f["rotation_deg_mean"])
     return out
 
 
@@ -250,7 +260,7 @@ def run(keyframes_npz, scene_sdf, motion_raw, video_json, camera_json, out_npz, 
         raise InputError(keyframes_npz, f"marks {np.count_nonzero(keys.valid)} key pose(s); in-betweening needs two")
     scene = load_scene_or_none(scene_sdf, bool(cfg["refine_use_scene"]), log)
     try:
-        refined = refine_keys(keys, scene, cfg, log)
+        refined = refine_keys(keys, scene, cfg, log, observed=np.asarray(raw.valid, bool))
     except InputError as e:
         raise InputError(e.path or keyframes_npz, e.problem) from None
     refined.meta["keyframes"] = os.fspath(keyframes_npz)

@@ -12,7 +12,7 @@ from scenemi.core import rotations as rot
 from scenemi.core.motion import Motion, load_motion, save_motion
 from scenemi.core.retarget import export_motion, import_motion
 from scenemi.errors import InputError
-from scenemi.model.refine import key_poses, select_keys
+from scenemi.model.refine import follow_evidence, key_poses, select_keys
 
 MOCAP = Path(__file__).parent / "fixtures" / "mocap"
 
@@ -55,6 +55,51 @@ def test_prefilter_brings_jittered_keys_closer_to_the_truth_and_estimates_their_
     assert err_key < 0.6 * err_raw, (err_key, err_raw)
     est = rec["noise"]["key_noise_estimate_m"]
     assert 0.3 * err_key < est < 3.0 * err_key, (est, err_key)   # the right order of magnitude
+
+
+def _turn_z(deg):
+    return rot.axis_angle_to_matrix(np.array([0.0, 0.0, np.deg2rad(deg)]))
+
+
+def test_follow_takes_the_evidence_slow_course_and_keeps_the_motion_fast_part():
+    ev = walk(120)
+    T = len(ev)
+    fast = 0.02 * np.sin(2 * np.pi * np.arange(T) / 4.0)          # 7.5 Hz: the network's own detail
+    L = ev.local_rotmats.copy()
+    L[:, 4] = _turn_z(20.0) @ L[:, 4]                             # a knee turned 20 deg throughout
+    L[:, 0] = _turn_z(-10.0) @ L[:, 0]                            # and the whole body faced 10 deg off
+    tr = ev.transl + np.array([0.30, -0.20, 0.05]) + 0.5 * np.linspace(0, 1, T)[:, None] * [1, 0, 0]
+    tr[:, 1] += fast
+    m = Motion(L, tr, ev.skeleton, ev.fps)
+    out, rec = follow_evidence(m, ev, 3.0)
+    # the offset, the drift and the turns are slow: gone (odd-reflected ends keep a linear trend)
+    d = out.transl - ev.transl
+    assert np.abs(d[:, [0, 2]]).max() < 1e-9
+    # the 7.5 Hz wiggle passes (a Gaussian of 3 frames keeps 1e-8 of it)
+    assert np.abs(d[10:-10, 1] - fast[10:-10]).max() < 1e-3
+    ang = np.degrees(np.arccos(np.clip((np.trace(np.swapaxes(out.local_rotmats, -1, -2) @ ev.local_rotmats,
+                                                 axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+    assert ang.max() < 1e-4, ang.max()
+    assert rec["frames"] == T and rec["observed_fraction"] == 1.0 and 0.3 < rec["root_shift_m_mean"] < 0.7
+    assert 1.0 < rec["rotation_deg_mean"] < 2.0     # (20 + 10) / 22 joints
+
+
+def test_follow_pulls_nothing_across_a_gap_in_the_evidence_or_outside_its_span():
+    ev = walk(120)
+    m = Motion(ev.local_rotmats, ev.transl + [0.4, 0.0, 0.0], ev.skeleton, ev.fps)
+    seen = np.ones(len(ev), bool)
+    seen[40:80] = False
+    out, rec = follow_evidence(m, ev, 3.0, slice(10, 110), seen)
+    shift = (out.transl - m.transl)[:, 0]
+    assert np.abs(shift[:10]).max() == 0 and np.abs(shift[110:]).max() == 0      # outside the span
+    assert np.abs(shift[50:70]).max() < 1e-9                                       # deep in the gap
+    assert np.allclose(shift[15:30], -0.4) and np.allclose(shift[90:105], -0.4)    # seen: followed
+    assert np.all(np.diff(shift[28:52]) >= -1e-12)                                # and eased into the gap
+    assert rec["observed_fraction"] == 0.6
+    with pytest.raises(InputError, match="follow_sigma"):
+        follow_evidence(m, ev, 0.0)
+    with pytest.raises(InputError, match="frames"):
+        follow_evidence(m, walk(60), 3.0)
 
 
 def _landmarks(path, T, vis=None, err=None):
@@ -106,6 +151,7 @@ def test_refine_command_cleans_a_jittered_motion_in_a_scene(tmp_path, capsys):
     assert out["output"].endswith("noisy_refined.npz") and len(res) == 90 and out["keys"] == 7
     assert res.meta["foot_lock"]["exact_frames_held"] is False     # noisy keys: no frame held exact
     assert out["key_validation"] is False and "key_validation" not in res.meta   # off for captured keys
+    assert out["follow"]["sigma_frames"] == 3.0 and res.meta["follow"]["frames"] == 90   # first to last key
     from scenemi.core.metrics import jerk
 
     assert jerk(res.joints, 30) < 0.5 * jerk(noisy.joints, 30)

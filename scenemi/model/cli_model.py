@@ -172,7 +172,8 @@ def _refine(args) -> dict:
         out = refine(motion, scene, every=args.every, median=args.median, sigma=args.sigma, model=bundle,
                      steps=args.steps, guidance=args.guidance, t_star=args.t_star, seed=args.seed,
                      progress=not args.no_progress, collision_guidance=args.collision_guidance,
-                     floor_contact=not args.no_floor_contact, key_validation=args.key_validation)
+                     floor_contact=not args.no_floor_contact, key_validation=args.key_validation,
+                     follow_sigma=args.follow_sigma)
     except InputError as e:
         raise InputError(e.path or args.motion, e.problem) from None
     secs = time.perf_counter() - t0
@@ -184,7 +185,7 @@ def _refine(args) -> dict:
             "input_jitter_m": round(keys["noise"]["jitter_rms_m"], 4),
             "key_departure_m": round(out.meta["key_departure_m"], 4),
             "floor_contact": out.meta.get("floor_contact", False), "ground": out.meta.get("ground", False),
-            "key_validation": out.meta.get("key_validation", False)}
+            "key_validation": out.meta.get("key_validation", False), "follow": out.meta.get("follow")}
 
 
 def _sample(args) -> dict:
@@ -292,6 +293,9 @@ def add_refine_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--key-validation", action="store_true",
                    help="blend towards the keys' interpolation where held-out keys say it is closer (off here: "
                         "it brings back the captured keys' gliding feet; scenemi.model.keyval)")
+    p.add_argument("--follow-sigma", type=float, default=3.0, metavar="FRAMES",
+                   help="then follow the input between the keys: its course below a Gaussian of this many frames "
+                        "replaces the in-between's (default 3, about 1.5 Hz at 30 fps; 0: keys only, the paper's)")
     _common_model_args(p)
     p.set_defaults(func=_refine)
     return p

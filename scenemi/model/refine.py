@@ -14,6 +14,9 @@ motion by the noisy-keyframe sampler of :func:`scenemi.inbetween`.
    foot stands where the plant as a whole puts it, not where one noisy key does (with the first
    frame exact, a plant through it must pass through that key's toe, and a long plant that cannot
    is left sliding: measured on the rendered tracking clip, docs/end-to-end.md).
+   With ``follow_sigma`` > 0 the in-between then follows the captured motion between the keys
+   (:func:`follow_evidence`): keys every 15 frames sample a walk about once a step, so the network
+   cannot know the step's phase between them, while the capture's every frame does.
 4. :func:`refine`: :func:`key_poses`, then :func:`inbetween_noisy_keys`.
 """
 from __future__ import annotations
@@ -28,6 +31,10 @@ from scenemi.model.footlock import FootLockConfig
 DEFAULT_EVERY = 15
 DEFAULT_MEDIAN = 5
 DEFAULT_SIGMA = 2.0
+#: :func:`follow_evidence`'s Gaussian (frames): the captured motion's part below about 1.5 Hz at
+#: 30 fps (gain 0.82 at 1 Hz, 0.007 at 5 Hz) replaces the in-between's. Measured on the 8 rendered
+#: clips (docs/end-to-end.md): world-frame error no worse than the raw's on 8 of 8 (4 of 8 without).
+DEFAULT_FOLLOW_SIGMA = 3.0
 
 
 # Where the captured toe may support a plant: below 12 cm (a video's floor and feet are a few cm
@@ -112,13 +119,60 @@ def capture_plants(evidence: Motion, cfg=None) -> np.ndarray:
     return np.stack([detect_plants(J[:, leg[3]], evidence.fps, cfg) for leg in LEGS], axis=1)
 
 
-def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion | None = None, **kwargs) -> Motion:
+def follow_evidence(motion: Motion, evidence: Motion, sigma: float, span: slice | None = None,
+                    observed: np.ndarray | None = None) -> tuple[Motion, dict]:
+    """A complementary filter: ``motion``'s fast part over ``evidence``'s slow part.
+
+    On the frames of ``span`` (default all), per frame t:
+
+    1. the differences d_t = gamma_e - gamma (root path) and r_t,j = log(R_e R^T) (axis-angle, each
+       of the 22 local rotations, the root's orientation included), weighted by ``observed``
+       (1 where the evidence was seen, 0 elsewhere, so that a gap in it pulls nothing);
+    2. smoothed by a Gaussian of ``sigma`` frames (:func:`scenemi.core.baselines.gaussian_smooth`);
+    3. added back: gamma + G(w d), exp(G(w r)) R.
+
+    The result keeps what the network made above about fps / (2 pi sigma) Hz (the feet, the
+    absence of jitter) and takes the slow course of the captured motion below it. Returns the
+    motion and a record of how far it moved."""
+    from scipy.spatial.transform import Rotation
+
+    from scenemi.core.baselines import gaussian_smooth
+
+    if not np.isfinite(sigma) or sigma <= 0:
+        raise InputError(None, f"follow_sigma must be a number > 0, got {sigma}")
+    if len(evidence) != len(motion):
+        raise InputError(None, f"the evidence has {len(evidence)} frames, the motion {len(motion)}")
+    span = slice(0, len(motion)) if span is None else span
+    lo, hi, _ = span.indices(len(motion))
+    L = np.array(motion.local_rotmats, np.float64)
+    tr = np.array(motion.transl, np.float64)
+    n, J = hi - lo, L.shape[1]
+    if n < 2:
+        return Motion(L, tr, motion.skeleton, motion.fps, motion.valid, dict(motion.meta)), {"frames": 0}
+    w = np.ones(n) if observed is None else np.asarray(observed, np.float64)[lo:hi]
+    d = gaussian_smooth(w[:, None] * (np.asarray(evidence.transl, np.float64)[lo:hi] - tr[lo:hi]), sigma)
+    rel = np.asarray(evidence.local_rotmats, np.float64)[lo:hi] @ np.swapaxes(L[lo:hi], -1, -2)
+    r = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_rotvec().reshape(n, J * 3)
+    r = gaussian_smooth(w[:, None] * r, sigma).reshape(-1, 3)
+    L[lo:hi] = Rotation.from_rotvec(r).as_matrix().reshape(n, J, 3, 3) @ L[lo:hi]
+    tr[lo:hi] += d
+    rec = {"sigma_frames": float(sigma), "frames": int(n), "observed_fraction": round(float(w.mean()), 4),
+           "root_shift_m_mean": round(float(np.linalg.norm(d, axis=1).mean()), 4),
+           "rotation_deg_mean": round(float(np.degrees(np.linalg.norm(r, axis=1)).mean()), 3)}
+    return Motion(L, tr, motion.skeleton, motion.fps, motion.valid, dict(motion.meta)), rec
+
+
+def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion | None = None,
+                         follow_sigma: float = 0.0, observed: np.ndarray | None = None, **kwargs) -> Motion:
     """:func:`scenemi.inbetween` of noisy captured keys (``keys`` on the whole timeline, its poses at
     ``key_frames``), then the foot-contact clean-up with no frame held exact, its plants cut to the
     frames where ``evidence`` (the pre-filtered captured motion, default ``keys`` itself) has a low,
     slow toe (see the module docstring); with ``floor_contact``, the body is put on the floor
-    before that clean-up and lifted out of it after (:mod:`scenemi.model.floor`). Frames outside
-    the first and last key are not ``valid``.
+    before that clean-up and lifted out of it after (:mod:`scenemi.model.floor`). With
+    ``follow_sigma`` > 0, before those clean-ups, the in-between follows ``evidence`` (default
+    ``keys`` on its whole timeline) below that Gaussian's frequencies (:func:`follow_evidence`;
+    ``observed``: the frames where it was seen). Frames outside the first and last key are not
+    ``valid``.
     ``kwargs`` go to :func:`scenemi.inbetween` (``foot_lock`` a config or False; ``floor_contact``
     True, a config, or False, the default; ``key_validation`` False by default here)."""
     from scenemi.model.floor import DEFAULT as FLOOR_DEFAULT
@@ -139,6 +193,9 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     # noisy keys are not the user's exact poses: no frame is held by the clean-ups
     exact = out.meta.get("exact_frames", [])
     res = Motion(out.local_rotmats, out.transl, out.skeleton, out.fps, out.valid, {**out.meta, "exact_frames": []})
+    if follow_sigma:
+        res, res.meta["follow"] = follow_evidence(res, keys if evidence is None else evidence, float(follow_sigma),
+                                                  slice(int(k.min()), int(k.max()) + 1), observed)
     body = None
     if floor is not None:
         from scenemi.core.body import BodyModel
@@ -162,9 +219,11 @@ def refine(motion: Motion, scene=None, *, every: int = DEFAULT_EVERY, usable: np
            median: int = DEFAULT_MEDIAN, sigma: float = DEFAULT_SIGMA, model=None, steps: int = 100,
            guidance: float = 2.5, t_star: int | None = 20, overlap: int = 60, device=None, seed: int = 0,
            progress: bool = False, collision_guidance: float = 0.0, floor_contact: bool = False,
-           key_validation: bool = False) -> Motion:
+           key_validation: bool = False, follow_sigma: float = DEFAULT_FOLLOW_SIGMA) -> Motion:
     """Clean up ``motion`` (any length) in ``scene`` (a Scene, a scene file or None): key poses every
-    ``every`` frames, pre-filtered (:func:`key_poses`), re-generated by :func:`scenemi.inbetween`.
+    ``every`` frames, pre-filtered (:func:`key_poses`), re-generated by :func:`scenemi.inbetween`,
+    which then follows the pre-filtered motion below ``follow_sigma``'s frequencies on its
+    ``usable`` (default ``valid``) frames (:func:`follow_evidence`; 0: keys only, as the paper).
     ``key_validation`` is off here, unlike :func:`scenemi.inbetween`: blending towards the
     interpolation of captured keys brings back their gliding feet (measured on the rendered clips:
     foot skating 0.071 -> 0.098, docs/evaluation.md).
@@ -175,7 +234,9 @@ def refine(motion: Motion, scene=None, *, every: int = DEFAULT_EVERY, usable: np
     out = inbetween_noisy_keys(keys_motion, k, scene, model=model, length=len(motion), steps=steps,
                                guidance=guidance, t_star=t_star, overlap=overlap, device=device, seed=seed,
                                progress=progress, skeleton=motion.skeleton, collision_guidance=collision_guidance,
-                               floor_contact=floor_contact, key_validation=key_validation)
+                               floor_contact=floor_contact, key_validation=key_validation,
+                               follow_sigma=follow_sigma,
+                               observed=np.asarray(motion.valid if usable is None else usable, bool))
     out.valid &= np.asarray(motion.valid, bool) | np.isin(np.arange(len(motion)), k)   # and none the input lacked
     out.meta["keys"] = record
     out.meta["producer"] = "scenemi.refine"

@@ -19,7 +19,7 @@ rule refine:
         render=report(LAYOUT.pattern("refine_render"), category="refine", caption="../report/refine.rst"),
     params:
         cfg=stage_config("refine_steps", "refine_guidance", "refine_collision_guidance", "refine_floor_contact",
-                         "refine_key_validation", "refine_t_star", "refine_overlap", "refine_use_scene", "refine_checkpoint", "refine_device",
+                         "refine_key_validation", "refine_follow_sigma", "refine_t_star", "refine_overlap", "refine_use_scene", "refine_checkpoint", "refine_device",
                          "refine_seed"),
     resources:
         gpu=1,

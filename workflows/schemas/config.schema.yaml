@@ -222,6 +222,11 @@ properties:
     type: boolean
     default: false
     description: Hold every other key out and blend the refined motion towards the keys' interpolation as far as the held-out keys say the network is worse (off by default, it brings back the captured keys' gliding feet).
+  refine_follow_sigma:
+    type: number
+    minimum: 0
+    default: 3.0
+    description: Follow the raw motion between the keys, its course below a Gaussian of this many frames replacing the in-between's (0 is off, the paper's keys-only sampler).
   refine_t_star:
     type: [integer, "null"]
     minimum: 0
