@@ -1,6 +1,6 @@
 """A long motion through :func:`scenemi.refine`: no seam between windows, memory that does not grow.
 
-    python benchmarks/refine_long.py [--bvh CLIP.bvh] [--frames 1000 300] [--steps 100] [--json OUT]
+    python benchmarks/refine_long.py [--bvh CLIP.bvh] [--frames 1000 300] [--steps 100] [--follow-sigma 3] [--json OUT]
 
 Takes a real mocap clip (default: Bandai Namco dataset 1, ``dance-short_normal_001``, 1,901 frames
 at 30 fps, under ``../shared/data/mocap``), cuts it to each ``--frames`` length, gives every frame
@@ -29,11 +29,12 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+from scenemi.model.refine import DEFAULT_FOLLOW_SIGMA  # noqa: E402
 DEFAULT_BVH = REPO.parent / "shared" / "data" / "mocap" / "bandai-namco" / "dataset-1" / \
     "dataset-1_dance-short_normal_001.bvh"
 
 
-def one(bvh: Path, frames: int, steps: int) -> dict:
+def one(bvh: Path, frames: int, steps: int, follow_sigma: float) -> dict:
     """Refine the first ``frames`` frames of ``bvh`` with jitter; the row of this benchmark."""
     import torch
 
@@ -54,7 +55,7 @@ def one(bvh: Path, frames: int, steps: int) -> dict:
     noisy = Motion(clean.local_rotmats @ noise, clean.transl + rng.normal(scale=0.02, size=(frames, 3)),
                    clean.skeleton, clean.fps)
     t0 = time.perf_counter()
-    out = refine(noisy, None, steps=steps)
+    out = refine(noisy, None, steps=steps, follow_sigma=follow_sigma)
     secs = time.perf_counter() - t0
     from scenemi.core.baselines import interpolate
     from scenemi.model.refine import key_poses
@@ -75,6 +76,7 @@ def one(bvh: Path, frames: int, steps: int) -> dict:
     jc = jerk_per_span(clean.joints, clean.fps)      # the same frames of the clean clip: its own jerk there
     ratio_clean = float(np.percentile(jc[near], 95) / np.percentile(jc[~near], 95)) if seams.size else None
     return {"frames": frames, "seconds": round(secs, 1), "windows": out.meta["windows"], "steps": steps,
+            "follow_sigma": follow_sigma,
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
             "error_m": {k: round(v, 4) for k, v in err.items()},
             "seam_jerk_p95": float(np.percentile(j[near], 95)) if seams.size else None,
@@ -89,15 +91,18 @@ def main(argv=None) -> int:
     ap.add_argument("--bvh", type=Path, default=DEFAULT_BVH)
     ap.add_argument("--frames", type=int, nargs="+", default=[1000, 300])
     ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--follow-sigma", type=float, default=DEFAULT_FOLLOW_SIGMA,
+                    help="scenemi refine's --follow-sigma (0: keys only, the paper's sampler)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)     # the child process
     args = ap.parse_args(argv)
     if args.one:
-        print(json.dumps(one(args.bvh, args.one, args.steps)))
+        print(json.dumps(one(args.bvh, args.one, args.steps, args.follow_sigma)))
         return 0
     rows = []
     for n in args.frames:
         p = subprocess.run([sys.executable, __file__, "--bvh", str(args.bvh), "--steps", str(args.steps),
+                            "--follow-sigma", str(args.follow_sigma),
                             "--one", str(n)], capture_output=True, text=True, cwd=REPO)
         if p.returncode:
             raise SystemExit(p.stderr[-2000:])

@@ -71,7 +71,9 @@ def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger, observed: n
     out.meta.update({"device": device, "seconds": round(secs, 2),
                      "sampler": f"{'DDPM, all' if int(cfg['refine_steps']) >= 1000 else 'DDIM respaced,'} "
                                 f"{int(cfg['refine_steps'])} steps, eta {out.meta.get('eta')}, "
-                                f"T* {out.meta.get('t_star')}, guidance {float(cfg['refine_guidance']):g}"})
+                                f"T* {out.meta.get('t_star')}, guidance {float(cfg['refine_guidance']):g}"
+                                + (f", following the raw below sigma {f['sigma_frames']:g} frames"
+                                   if (f := out.meta.get("follow")) else "")})
     log.info("SceneMI: %d frames, %d keys, %d window(s) on %s in %.1f s (%s; scene: %s)", len(keys), k.size,
              out.meta.get("windows", 0), device, secs, out.meta["sampler"], out.meta.get("scene"))
     if out.meta.get("follow"):

@@ -82,6 +82,8 @@ def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
     assert ev["refined"]["jerk"] < ev["raw"]["jerk"] and "DDIM" in ev["sampler"]
     assert ev["refined"]["key_dist_median_m"] < 0.10
     assert "SceneMI:" in lay.log("refine", v).read_text()
+    # ... which then followed the raw motion between the keys, and says so
+    assert "following the raw below sigma 3" in ev["sampler"] and refined.meta["follow"]["observed_fraction"] > 0.9
     # the run's summary (what `scenemi run` prints): the sample finished, the empty room failed at hmr
     from pipeline.run_summary import summarize
 
