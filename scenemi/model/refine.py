@@ -181,6 +181,8 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     from scenemi.model.footlock import foot_lock_motion
     from scenemi.model.sampler import _config, inbetween
 
+    if follow_sigma and not (np.isfinite(follow_sigma) and follow_sigma > 0):     # before the sampling, not after
+        raise InputError(None, f"follow_sigma must be a number > 0, got {follow_sigma:g}")
     lock = _config(kwargs.pop("foot_lock", True), FootLockConfig, LOCK_DEFAULT)
     floor = _config(kwargs.pop("floor_contact", False), FloorContactConfig, FLOOR_DEFAULT)
     # off for captured keys unless asked: blending towards their interpolation brings back their
