@@ -130,7 +130,9 @@ def run(motion_raw: str | os.PathLike, landmarks: str | os.PathLike | None, out_
     log.info("%d key poses of %d frames (every %d); raw jitter %.1f cm, keys' estimated noise %.1f cm after the "
              "pre-filter (median %d, sigma %.1f frames)", len(keys), len(raw), every, 100 * noise["jitter_rms_m"],
              100 * noise["key_noise_estimate_m"], rec["prefilter"]["median_frames"], rec["prefilter"]["sigma_frames"])
-    record = {**rec, "not_confident": why, "source": os.fspath(motion_raw), "n_frames": len(raw)}
+    # the frames refine must not follow either (``refine_follow_sigma``): the same test as the keys'
+    record = {**rec, "not_confident": why, "not_confident_frames": np.flatnonzero(~confident).tolist(),
+              "source": os.fspath(motion_raw), "n_frames": len(raw)}
     save_motion(out_npz, keys_motion, producer="stages.keyframes", **record)
     filtered = Motion(keys_motion.local_rotmats, keys_motion.transl, raw.skeleton, raw.fps)
     plot(out_png, raw, filtered, keys, confident, moved, dropped,

@@ -4,7 +4,7 @@ Reads ``keyframes/keyframes.npz`` (its ``valid`` marks the key frames) and ``sce
 runs :func:`scenemi.inbetween` (the noisy-keyframe sampler: T* = 20, guidance 2.5, windows of 121
 frames, autoregressive with the last 60 frames reused; on a GPU when one is present), then follows
 the key file's pre-filtered poses below about 1.5 Hz on the frames where the raw motion is valid
-(``refine_follow_sigma``, :func:`scenemi.model.refine.follow_evidence`), and writes:
+and confident (``refine_follow_sigma``, :func:`scenemi.model.refine.follow_evidence`), and writes:
 
 - ``refine/motion.npz`` (the motion format; ``meta`` says which sampler ran: steps, eta, T*,
   guidance, seed, model, windows) and ``refine/motion.bvh``;
@@ -46,10 +46,20 @@ def load_scene_or_none(path, use: bool, log: logging.Logger):
     return load_scene(path)
 
 
+def observed_frames(keys: Motion, raw: Motion) -> np.ndarray:
+    """(T,) bool: the frames the refined motion may follow (``refine_follow_sigma``): the raw
+    motion's valid ones that the keyframes stage found confident (its ``not_confident_frames``:
+    low landmark visibility, a poor fit; an older key file without them: every valid frame)."""
+    seen = np.asarray(raw.valid, bool).copy()
+    bad = np.asarray(keys.meta.get("not_confident_frames", []), np.int64)
+    seen[bad[(bad >= 0) & (bad < len(seen))]] = False
+    return seen
+
+
 def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger, observed: np.ndarray | None = None) -> Motion:
     """:func:`scenemi.inbetween` on the key poses of ``keys`` (its valid frames), whole timeline;
     with ``refine_follow_sigma``, it then follows ``keys``' pre-filtered poses on the frames
-    ``observed`` (the raw motion's valid ones)."""
+    ``observed`` (:func:`observed_frames`)."""
     from scenemi.model.refine import inbetween_noisy_keys
 
     k = np.flatnonzero(keys.valid)
@@ -262,7 +272,7 @@ def run(keyframes_npz, scene_sdf, motion_raw, video_json, camera_json, out_npz, 
         raise InputError(keyframes_npz, f"marks {np.count_nonzero(keys.valid)} key pose(s); in-betweening needs two")
     scene = load_scene_or_none(scene_sdf, bool(cfg["refine_use_scene"]), log)
     try:
-        refined = refine_keys(keys, scene, cfg, log, observed=np.asarray(raw.valid, bool))
+        refined = refine_keys(keys, scene, cfg, log, observed=observed_frames(keys, raw))
     except InputError as e:
         raise InputError(e.path or keyframes_npz, e.problem) from None
     refined.meta["keyframes"] = os.fspath(keyframes_npz)

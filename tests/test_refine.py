@@ -124,6 +124,11 @@ def test_keyframes_stage_moves_keys_off_unconfident_frames_and_writes_a_motion_f
     assert [15, 13] in rec["moved"] and [45, 44] in rec["moved"] or [45, 46] in rec["moved"]
     assert rec["not_confident"]["low_visibility"] == 3 and rec["not_confident"]["high_reprojection_error"] == 1
     kf = load_motion(tmp_path / "kf.npz")
+    assert kf.meta["not_confident_frames"] == [14, 15, 16, 45]
+    from stages.refine import observed_frames
+
+    seen = observed_frames(kf, m)
+    assert seen.sum() == T - 4 and not seen[[14, 15, 16, 45]].any()
     assert len(kf) == T and np.flatnonzero(kf.valid).tolist() == rec["key_frames"]
     assert (tmp_path / "kf.png").stat().st_size > 10_000
     # every frame unconfident but one: a clear error naming the file, and nothing written
