@@ -162,6 +162,11 @@ def test_refine_command_cleans_a_jittered_motion_in_a_scene(tmp_path, capsys):
     assert jerk(res.joints, 30) < 0.5 * jerk(noisy.joints, 30)
     d = np.linalg.norm(res.joints - truth.joints, axis=-1).mean()
     assert d < 0.15, d     # near the true motion, not somewhere else
+    # 0: keys only, the paper's sampler: nothing followed
+    assert main(["refine", "--motion", str(src), "--steps", "2", "--follow-sigma", "0", "--no-progress",
+                 "--out", str(tmp_path / "keys_only.npz")]) == 0
+    assert json.loads(capsys.readouterr().out)["follow"] is None
+    assert "follow" not in load_motion(tmp_path / "keys_only.npz").meta
     # a follow width that is no width is a clear error, not a traceback
     assert main(["refine", "--motion", str(src), "--steps", "2", "--follow-sigma", "-1", "--no-progress"]) == 2
     assert "follow_sigma must be a number > 0, got -1" in capsys.readouterr().err
