@@ -96,6 +96,15 @@ def test_follow_pulls_nothing_across_a_gap_in_the_evidence_or_outside_its_span()
     assert np.allclose(shift[15:30], -0.4) and np.allclose(shift[90:105], -0.4)    # seen: followed
     assert np.all(np.diff(shift[28:52]) >= -1e-12)                                # and eased into the gap
     assert rec["observed_fraction"] == 0.6
+    # a joint half a turn off, its axis-angle flipping sign frame by frame: left as it is, not
+    # averaged into a spin (the other joints still follow)
+    L = ev.local_rotmats.copy()
+    L[:, 3] = rot.axis_angle_to_matrix(np.array([0.0, 0.0, np.deg2rad(179.0)])) @ L[:, 3]
+    L[1::2, 3] = rot.axis_angle_to_matrix(np.array([0.0, 0.0, np.deg2rad(2.0)])) @ L[1::2, 3]   # 181 deg: -179
+    half = Motion(L, ev.transl, ev.skeleton, ev.fps)
+    out, _ = follow_evidence(half, ev, 3.0)
+    assert np.allclose(out.local_rotmats[:, 3], half.local_rotmats[:, 3])
+    assert np.allclose(out.local_rotmats[:, 4:], ev.local_rotmats[:, 4:])
     with pytest.raises(InputError, match="follow_sigma"):
         follow_evidence(m, ev, 0.0)
     with pytest.raises(InputError, match="frames"):

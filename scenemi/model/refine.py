@@ -35,6 +35,8 @@ DEFAULT_SIGMA = 2.0
 #: 30 fps (gain 0.82 at 1 Hz, 0.007 at 5 Hz) replaces the in-between's. Measured on the 8 rendered
 #: clips (docs/end-to-end.md): world-frame error no worse than the raw's on 8 of 8 (5 of 8 without).
 DEFAULT_FOLLOW_SIGMA = 3.0
+#: a rotation difference at least this large (radians, 150 deg) is not followed (:func:`follow_evidence`)
+HALF_TURN_LIMIT = np.deg2rad(150.0)
 
 
 # Where the captured toe may support a plant: below 12 cm (a video's floor and feet are a few cm
@@ -127,7 +129,8 @@ def follow_evidence(motion: Motion, evidence: Motion, sigma: float, span: slice 
 
     1. the differences d_t = gamma_e - gamma (root path) and r_t,j = log(R_e R^T) (axis-angle, each
        of the 22 local rotations, the root's orientation included), weighted by ``observed``
-       (1 where the evidence was seen, 0 elsewhere, so that a gap in it pulls nothing);
+       (1 where the evidence was seen, 0 elsewhere, so that a gap in it pulls nothing) and, per
+       joint, by 0 where r is near a half turn (:data:`HALF_TURN_LIMIT`: its axis flips there);
     2. smoothed by a Gaussian of ``sigma`` frames (:func:`scenemi.core.baselines.gaussian_smooth`);
     3. added back: gamma + G(w d), exp(G(w r)) R.
 
@@ -152,8 +155,11 @@ def follow_evidence(motion: Motion, evidence: Motion, sigma: float, span: slice 
     w = np.ones(n) if observed is None else np.asarray(observed, np.float64)[lo:hi]
     d = gaussian_smooth(w[:, None] * (np.asarray(evidence.transl, np.float64)[lo:hi] - tr[lo:hi]), sigma)
     rel = np.asarray(evidence.local_rotmats, np.float64)[lo:hi] @ np.swapaxes(L[lo:hi], -1, -2)
-    r = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_rotvec().reshape(n, J * 3)
-    r = gaussian_smooth(w[:, None] * r, sigma).reshape(-1, 3)
+    r = Rotation.from_matrix(rel.reshape(-1, 3, 3)).as_rotvec().reshape(n, J, 3)
+    # near a half turn the axis-angle flips from frame to frame (+pi about a, -pi about -a): an
+    # average across that is no rotation between the two, so such a joint-frame pulls nothing
+    wr = w[:, None] * (np.linalg.norm(r, axis=-1) < HALF_TURN_LIMIT)
+    r = gaussian_smooth((wr[..., None] * r).reshape(n, J * 3), sigma).reshape(-1, 3)
     L[lo:hi] = Rotation.from_rotvec(r).as_matrix().reshape(n, J, 3, 3) @ L[lo:hi]
     tr[lo:hi] += d
     rec = {"sigma_frames": float(sigma), "frames": int(n), "observed_fraction": round(float(w.mean()), 4),
