@@ -614,6 +614,15 @@ def test_catalogue_fits_say_how_large_the_world_is(caplog):
     with caplog.at_level(logging.WARNING, logger="stages.objects"):
         ev = scale_evidence([rec(0.99), rec(1.02)], 1.5, (0.7, 1.4), logging.getLogger("stages.objects"))
     assert ev["median_scale"] == pytest.approx(1.005) and not caplog.text
+    # fits that scatter (furniture not the catalogue's own: the held-out rooms' 0.87 and 0.78) say
+    # nothing, however far their median is from 1; two of three that agree still do
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="stages.objects"):
+        ev = scale_evidence([rec(0.8736), rec(0.7756)], 1.498, (0.7, 1.4), logging.getLogger("stages.objects"))
+    assert ev["agreeing"] < 2 and not ev["disagrees"] and ev["suggested_subject_height_m"] is None
+    assert not caplog.text
+    ev = scale_evidence([rec(1.08), rec(1.0917), rec(0.8579)], 1.6246, (0.7, 1.4))
+    assert ev["agreeing"] == 2 and ev["disagrees"] and ev["suggested_subject_height_m"] == pytest.approx(1.504, abs=1e-3)
 
 
 def test_a_near_kind_that_fits_better_names_the_object(tmp_path, library):

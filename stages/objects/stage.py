@@ -112,6 +112,12 @@ SCALE_MIN_OBJECTS = 2
 SCALE_MIN_IOU = 0.6
 SCALE_PINNED = 1.02
 SCALE_WARN = 0.05
+#: ... and at least SCALE_MIN_OBJECTS of them within this fraction of their median: two fits that
+#: disagree are of furniture not the catalogue's own (measured with the rendered rooms' items held
+#: out: 0.87 and 0.78 in a right world, which would have set its stature to 1.82 m; in the rooms
+#: furnished from the catalogue two fits agree within 1.1%, a third fitted as a near kind may not),
+#: so they suggest nothing.
+SCALE_AGREE = 0.05
 #: Labels that are not objects of the scene.
 DROP_LABELS = ("person",)
 #: Resting on another object: at least this fraction of the pixels under the mask's bottom edge
@@ -433,9 +439,12 @@ def scale_evidence(records: list[dict], body_height_m: float | None, scale_bound
     detector named count (an unnamed one's kind is the search's guess; one renamed by a near
     kind still counts: a detector saw a seat there), fitted well (mask IoU at
     least ``SCALE_MIN_IOU``: a poor fit's scale says nothing), and none whose scale sits at the
-    search's bounds. Returns ``{"objects", "scales", "median_scale", "body_height_m",
-    "suggested_subject_height_m", "disagrees"}`` (the median and the suggestion None without
-    evidence; ``disagrees``: the median is more than ``SCALE_WARN`` off 1). Not applied: the
+    search's bounds. At least ``SCALE_MIN_OBJECTS`` of them must agree, within ``SCALE_AGREE`` of
+    their median: furniture that is not the catalogue's own fits at scales that scatter, and says
+    nothing about the world. Returns ``{"objects", "scales", "median_scale", "agreeing",
+    "body_height_m", "suggested_subject_height_m", "disagrees"}`` (the suggestion None without
+    agreeing evidence, the median None with fewer than two objects; ``disagrees``: agreeing fits
+    whose median is more than ``SCALE_WARN`` off 1). Not applied: the
     stature is the world's scale; this tells the user when the two disagree
     (:mod:`pipeline.world_scale` acts on it)."""
     lo, hi = (float(v) for v in scale_bounds)
@@ -444,12 +453,18 @@ def scale_evidence(records: list[dict], body_height_m: float | None, scale_bound
               and float(r.get("mask_iou") or 0.0) >= SCALE_MIN_IOU
               and lo * SCALE_PINNED < float(r["scale"]) < hi / SCALE_PINNED]
     out = {"objects": len(scales), "scales": [round(v, 4) for v in scales], "median_scale": None,
-           "body_height_m": None if body_height_m is None else round(float(body_height_m), 4),
+           "agreeing": 0, "body_height_m": None if body_height_m is None else round(float(body_height_m), 4),
            "suggested_subject_height_m": None, "disagrees": False}
     if len(scales) < SCALE_MIN_OBJECTS:
         return out
     k = float(np.median(scales))
     out["median_scale"] = round(k, 4)
+    out["agreeing"] = int(sum(abs(v / k - 1.0) <= SCALE_AGREE for v in scales))
+    if out["agreeing"] < SCALE_MIN_OBJECTS:
+        if log is not None:
+            log.info("the %d catalogue fits disagree about the world's scale (%s): no evidence either way (furniture "
+                     "not the catalogue's own?)", len(scales), ", ".join(f"{v:.2f}" for v in scales))
+        return out
     out["disagrees"] = abs(k - 1.0) > SCALE_WARN
     if body_height_m is not None:
         out["suggested_subject_height_m"] = round(float(body_height_m) / k, 3)
