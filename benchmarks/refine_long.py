@@ -8,9 +8,10 @@ video-like jitter (2 cm on the root, 3 deg on every joint, seeded) and refines i
 defaults (keys every 15 frames, pre-filter, 121-frame windows reusing 60, 100 respaced steps).
 Each length runs in its own process so that its peak memory (``ru_maxrss``) is its own.
 
-Per length: seconds, windows, peak RSS; the error to the clean clip (mean joint distance) of the
-jittered input, its plain smoothing, the slerp interpolation of the pre-filtered keys and the
-refined motion (and the refined motion's error in each half); and the seam check: the per-frame
+Per length: seconds (and the follow's, :func:`scenemi.model.refine.follow_evidence`), windows,
+peak RSS; the error to the clean clip (mean joint distance) of the jittered input, its plain
+smoothing, the slerp interpolation of the pre-filtered keys and the refined motion (and the
+refined motion's error in each half); and the seam check: the per-frame
 jerk (m/s^3, mean over joints) within 5 frames of each window seam against the rest of the motion
 (a visible seam shows as a spike there: the ratio of the seams' 95th percentile to the rest's),
 beside the same ratio for the clean clip on the same frames (the motion's own fast moves).
@@ -76,7 +77,7 @@ def one(bvh: Path, frames: int, steps: int, follow_sigma: float) -> dict:
     jc = jerk_per_span(clean.joints, clean.fps)      # the same frames of the clean clip: its own jerk there
     ratio_clean = float(np.percentile(jc[near], 95) / np.percentile(jc[~near], 95)) if seams.size else None
     return {"frames": frames, "seconds": round(secs, 1), "windows": out.meta["windows"], "steps": steps,
-            "follow_sigma": follow_sigma,
+            "follow_sigma": follow_sigma, "follow_seconds": (out.meta.get("follow") or {}).get("seconds"),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
             "error_m": {k: round(v, 4) for k, v in err.items()},
             "seam_jerk_p95": float(np.percentile(j[near], 95)) if seams.size else None,
@@ -108,7 +109,7 @@ def main(argv=None) -> int:
             raise SystemExit(p.stderr[-2000:])
         rows.append(json.loads(p.stdout.strip().splitlines()[-1]))
         r = rows[-1]
-        print(f"{n} frames: {r['seconds']} s, {r['windows']} windows, peak RSS {r['peak_rss_mb']} MB; error to the "
+        print(f"{n} frames: {r['seconds']} s (the follow {r['follow_seconds']} s), {r['windows']} windows, peak RSS {r['peak_rss_mb']} MB; error to the "
               f"clean clip: noisy {r['error_m']['noisy']:.3f}, smoothed {r['error_m']['smoothed']:.3f}, refined "
               f"{r['error_m']['refined']:.3f} m (keys interpolated {r['error_m']['keys_interpolated']:.3f}; refined, first "
               f"/ second half {r['error_halves_m']}); jerk p95 near seams / elsewhere: refined "

@@ -137,10 +137,13 @@ def follow_evidence(motion: Motion, evidence: Motion, sigma: float, span: slice 
     The result keeps what the network made above about fps / (2 pi sigma) Hz (the feet, the
     absence of jitter) and takes the slow course of the captured motion below it. Returns the
     motion and a record of how far it moved."""
+    import time
+
     from scipy.spatial.transform import Rotation
 
     from scenemi.core.baselines import gaussian_smooth
 
+    t0 = time.perf_counter()
     if not np.isfinite(sigma) or sigma <= 0:
         raise InputError(None, f"follow_sigma must be a number > 0, got {sigma}")
     if len(evidence) != len(motion):
@@ -164,7 +167,8 @@ def follow_evidence(motion: Motion, evidence: Motion, sigma: float, span: slice 
     tr[lo:hi] += d
     rec = {"sigma_frames": float(sigma), "frames": int(n), "observed_fraction": round(float(w.mean()), 4),
            "root_shift_m_mean": round(float(np.linalg.norm(d, axis=1).mean()), 4),
-           "rotation_deg_mean": round(float(np.degrees(np.linalg.norm(r, axis=1)).mean()), 3)}
+           "rotation_deg_mean": round(float(np.degrees(np.linalg.norm(r, axis=1)).mean()), 3),
+           "seconds": round(time.perf_counter() - t0, 4)}
     return Motion(L, tr, motion.skeleton, motion.fps, motion.valid, dict(motion.meta)), rec
 
 
