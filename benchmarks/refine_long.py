@@ -30,12 +30,11 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-from scenemi.model.refine import DEFAULT_FOLLOW_SIGMA  # noqa: E402
 DEFAULT_BVH = REPO.parent / "shared" / "data" / "mocap" / "bandai-namco" / "dataset-1" / \
     "dataset-1_dance-short_normal_001.bvh"
 
 
-def one(bvh: Path, frames: int, steps: int, follow_sigma: float) -> dict:
+def one(bvh: Path, frames: int, steps: int, follow_sigma: float | None) -> dict:
     """Refine the first ``frames`` frames of ``bvh`` with jitter; the row of this benchmark."""
     import torch
 
@@ -44,8 +43,9 @@ def one(bvh: Path, frames: int, steps: int, follow_sigma: float) -> dict:
     from scenemi.core.metrics import jerk_per_span
     from scenemi.core.motion import Motion
     from scenemi.core.retarget import import_motion
-    from scenemi.model.refine import refine
+    from scenemi.model.refine import DEFAULT_FOLLOW_SIGMA, refine
 
+    follow_sigma = DEFAULT_FOLLOW_SIGMA if follow_sigma is None else follow_sigma
     torch.set_num_threads(2)
     clip = import_motion(bvh)
     if len(clip) < frames:
@@ -92,8 +92,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bvh", type=Path, default=DEFAULT_BVH)
     ap.add_argument("--frames", type=int, nargs="+", default=[1000, 300])
     ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--follow-sigma", type=float, default=DEFAULT_FOLLOW_SIGMA,
-                    help="scenemi refine's --follow-sigma (0: keys only, the paper's sampler)")
+    ap.add_argument("--follow-sigma", type=float,
+                    help="scenemi refine's --follow-sigma (default: refine's own; 0: keys only, the paper's sampler)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--one", type=int, help=argparse.SUPPRESS)     # the child process
     args = ap.parse_args(argv)
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     rows = []
     for n in args.frames:
         p = subprocess.run([sys.executable, __file__, "--bvh", str(args.bvh), "--steps", str(args.steps),
-                            "--follow-sigma", str(args.follow_sigma),
+                            *([] if args.follow_sigma is None else ["--follow-sigma", str(args.follow_sigma)]),
                             "--one", str(n)], capture_output=True, text=True, cwd=REPO)
         if p.returncode:
             raise SystemExit(p.stderr[-2000:])

@@ -78,16 +78,15 @@ def refine_keys(keys: Motion, scene, cfg: dict, log: logging.Logger, observed: n
                                key_validation=bool(cfg["refine_key_validation"]),
                                follow_sigma=float(cfg["refine_follow_sigma"]), observed=observed)
     secs = time.perf_counter() - t0
+    f = out.meta.get("follow")
     out.meta.update({"device": device, "seconds": round(secs, 2),
                      "sampler": f"{'DDPM, all' if int(cfg['refine_steps']) >= 1000 else 'DDIM respaced,'} "
                                 f"{int(cfg['refine_steps'])} steps, eta {out.meta.get('eta')}, "
                                 f"T* {out.meta.get('t_star')}, guidance {float(cfg['refine_guidance']):g}"
-                                + (f", following the raw below sigma {f['sigma_frames']:g} frames"
-                                   if (f := out.meta.get("follow")) else "")})
+                                + (f", following the raw below sigma {f['sigma_frames']:g} frames" if f else "")})
     log.info("SceneMI: %d frames, %d keys, %d window(s) on %s in %.1f s (%s; scene: %s)", len(keys), k.size,
              out.meta.get("windows", 0), device, secs, out.meta["sampler"], out.meta.get("scene"))
-    if out.meta.get("follow"):
-        f = out.meta["follow"]
+    if f:
         log.info("then followed the raw motion below a Gaussian of %g frames on %.0f%% of its frames: root moved "
                  "%.1f cm, joints turned %.1f deg on average", f["sigma_frames"], 100 * f["observed_fraction"],
                  100 * f["root_shift_m_mean"], f["rotation_deg_mean"])

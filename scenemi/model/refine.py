@@ -21,6 +21,8 @@ motion by the noisy-keyframe sampler of :func:`scenemi.inbetween`.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from scenemi.core.baselines import smooth, white_noise_gain
@@ -121,6 +123,11 @@ def capture_plants(evidence: Motion, cfg=None) -> np.ndarray:
     return np.stack([detect_plants(J[:, leg[3]], evidence.fps, cfg) for leg in LEGS], axis=1)
 
 
+def _check_follow_sigma(sigma: float) -> None:
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise InputError(None, f"follow_sigma must be a number > 0, got {sigma:g}")
+
+
 def follow_evidence(motion: Motion, evidence: Motion, sigma: float, span: slice | None = None,
                     observed: np.ndarray | None = None) -> tuple[Motion, dict]:
     """A complementary filter: ``motion``'s fast part over ``evidence``'s slow part.
@@ -137,15 +144,12 @@ def follow_evidence(motion: Motion, evidence: Motion, sigma: float, span: slice 
     The result keeps what the network made above about fps / (2 pi sigma) Hz (the feet, the
     absence of jitter) and takes the slow course of the captured motion below it. Returns the
     motion and a record of how far it moved."""
-    import time
-
     from scipy.spatial.transform import Rotation
 
     from scenemi.core.baselines import gaussian_smooth
 
     t0 = time.perf_counter()
-    if not np.isfinite(sigma) or sigma <= 0:
-        raise InputError(None, f"follow_sigma must be a number > 0, got {sigma}")
+    _check_follow_sigma(sigma)
     if len(evidence) != len(motion):
         raise InputError(None, f"the evidence has {len(evidence)} frames, the motion {len(motion)}")
     span = slice(0, len(motion)) if span is None else span
@@ -191,8 +195,8 @@ def inbetween_noisy_keys(keys: Motion, key_frames, scene=None, evidence: Motion 
     from scenemi.model.footlock import foot_lock_motion
     from scenemi.model.sampler import _config, inbetween
 
-    if follow_sigma and not (np.isfinite(follow_sigma) and follow_sigma > 0):     # before the sampling, not after
-        raise InputError(None, f"follow_sigma must be a number > 0, got {follow_sigma:g}")
+    if follow_sigma:
+        _check_follow_sigma(follow_sigma)       # before the sampling, not after it
     lock = _config(kwargs.pop("foot_lock", True), FootLockConfig, LOCK_DEFAULT)
     floor = _config(kwargs.pop("floor_contact", False), FloorContactConfig, FLOOR_DEFAULT)
     # off for captured keys unless asked: blending towards their interpolation brings back their
