@@ -89,6 +89,10 @@ class Config:
     some videos. It fixes the world's metric scale (the monocular scale comes from the body);
     None: BlazePose's own size (about 1.6 m for every adult). ``scenemi run
     --stature-from-furniture`` sets it per video from the catalogue furniture's fitted size."""
+    lean_correction: bool = True
+    """Turn the raw body, about the camera's horizontal axis, by the angle that levels its two feet
+    (BlazePose leans it towards or away from the camera; :func:`stages.raw_motion.correct_lean`).
+    Skipped by itself where the feet's heights cannot tell (seen side by side)."""
     detectors: tuple = ("centernet", "objectron")
     """Learned object detectors of the detect stage (shipped ONNX models in ``stages/models/``),
     merged with the class-agnostic regions that stand on the floor. Empty: regions only."""

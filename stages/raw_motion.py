@@ -9,6 +9,20 @@ of every frame). Outputs: ``hmr/motion_raw.npz`` (world frame: z up, floor z = 0
 Frames of a source slower than 30 fps land on their nearest 30 fps tick; the ticks between them
 are marked ``valid = False`` (their pose is a copy of the nearest observed one only so the arrays
 stay finite): they are what in-betweening fills, never duplicated observations.
+
+Lean (``lean_correction``, on by default): BlazePose places the body well in the image but poorly
+in depth: on the eight rendered clips its up axis was turned 6-16 degrees about the camera's
+horizontal axis (median over frames; one clip about 0), always the same way. Seen from the side
+that is a sideways lean (the torso rolled 6-16 degrees, one foot 3-8 cm under the other: a limp
+that every later stage inherits); the truth's torso rolls 2 degrees at most. :func:`correct_lean`
+finds the one angle, about each frame's camera x axis through the pelvis, that brings the median
+roll of the torso (pelvis to neck, about the body's forward axis, over the frames where it is
+within ``LEAN_UPRIGHT_DEG`` of vertical) to zero, and turns the body by it; a constant vertical
+shift keeps the feet's mean stance height. Where the camera sees the body from the front (a turn
+about its axis then leans the body forwards, which people do, and rolls it less than
+``LEAN_MIN_SENSITIVITY`` degrees per degree) nothing is turned; likewise when no angle within
+``LEAN_MAX_DEG`` does it. ``meta["lean"]`` records the angle, the roll before and after and the
+feet's stance-height gap before and after.
 """
 from __future__ import annotations
 
@@ -22,8 +36,22 @@ from pipeline.formats import read_video_json
 from scenemi.errors import InputError
 from scenemi.core.motion import Motion, load_motion, save_motion
 from scenemi.core.retarget import export_bvh
+from scenemi.core.skeleton import FOOT_JOINTS, JOINT_INDEX
 
 GRID_FPS = 30.0
+#: Lean correction: the torso's roll is measured on the frames where it is within this (degrees) of vertical
+LEAN_UPRIGHT_DEG = 45.0
+#: ... the angle is searched within +- this (degrees), on a grid of LEAN_STEP_DEG ...
+LEAN_MAX_DEG = 25.0
+LEAN_STEP_DEG = 0.25
+#: ... and applied only where it changes the roll by at least this much (degrees per degree: the
+#: camera within about 60 degrees of a side view) ...
+LEAN_MIN_SENSITIVITY = 0.5
+#: ... and brings the median roll within this (degrees) of zero ...
+LEAN_TOLERANCE_DEG = 1.0
+#: ... on at least this many upright frames; the feet's stance height is this quantile (%) of a toe's height
+LEAN_MIN_FRAMES = 10
+STANCE_QUANTILE = 10.0
 
 
 def load_cam2world(camera_json: str | Path, n_frames: int) -> np.ndarray:
@@ -51,6 +79,70 @@ def to_world(motion: Motion, cam2world: np.ndarray) -> Motion:
     transl = np.einsum("tij,tj->ti", R, motion.transl) + t
     meta = {**motion.meta, "frame": "world", "up": "z"}
     return Motion(L, transl, motion.skeleton, motion.fps, motion.valid, meta)
+
+
+def _turned(x: np.ndarray, axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """(A, T, 3): the vectors ``x`` (T, 3) turned by each of ``angles`` (rad) about ``axes``
+    (T, 3, unit): Rodrigues' formula, vectorised over the angles."""
+    c, s = np.cos(angles)[:, None, None], np.sin(angles)[:, None, None]
+    along = axes * (axes * x).sum(-1, keepdims=True)
+    return x[None] * c + np.cross(axes, x)[None] * s + along[None] * (1.0 - c)
+
+
+def torso_roll(torso: np.ndarray, hips: np.ndarray) -> np.ndarray:
+    """(...,) degrees: the sideways lean of ``torso`` (pelvis to neck) about the body's forward
+    axis, the horizontal normal of ``hips`` (right hip to left hip); positive towards the left."""
+    lateral = np.array(hips, np.float64, copy=True)
+    lateral[..., 2] = 0.0
+    lateral /= np.linalg.norm(lateral, axis=-1, keepdims=True).clip(1e-9, None)
+    return np.degrees(np.arctan2((torso * lateral).sum(-1), torso[..., 2]))
+
+
+def stance_heights(motion: Motion, valid: np.ndarray) -> np.ndarray:
+    """(2,) left and right toe's stance height: the ``STANCE_QUANTILE`` quantile of its height (m)."""
+    return np.percentile(motion.joints[valid][:, list(FOOT_JOINTS), 2], STANCE_QUANTILE, axis=0)
+
+
+def correct_lean(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
+    """The world-frame ``motion`` turned about each frame's camera x axis (``cam2world`` (T, 4, 4))
+    through its pelvis by the one angle that makes its torso's median roll zero (see the module
+    doc), and a record of what was done (``applied`` False, with a ``reason``, when it was not)."""
+    v = np.asarray(motion.valid, bool)
+    axes = cam2world[:, :3, 0] / np.linalg.norm(cam2world[:, :3, 0], axis=1, keepdims=True)
+    J = motion.joints
+    torso, hips = J[:, JOINT_INDEX["neck"]] - J[:, 0], J[:, JOINT_INDEX["l_hip"]] - J[:, JOINT_INDEX["r_hip"]]
+    upright = v & (torso[:, 2] > np.cos(np.radians(LEAN_UPRIGHT_DEG)) * np.linalg.norm(torso, axis=1))
+    rec: dict = {"applied": False, "angle_deg": 0.0, "upright_frames": int(upright.sum())}
+    if upright.sum() < LEAN_MIN_FRAMES:
+        return motion, {**rec, "reason": f"{int(upright.sum())} frames with an upright torso, fewer than {LEAN_MIN_FRAMES}"}
+    grid = np.radians(np.arange(-LEAN_MAX_DEG, LEAN_MAX_DEG + 1e-9, LEAN_STEP_DEG))
+    a = axes[upright]
+    roll = np.median(torso_roll(_turned(torso[upright], a, grid), _turned(hips[upright], a, grid)), axis=1)
+    zero = int(np.argmin(np.abs(grid)))
+    h = int(round(5.0 / LEAN_STEP_DEG))
+    sensitivity = float((roll[zero + h] - roll[zero - h]) / np.degrees(grid[zero + h] - grid[zero - h]))
+    best = int(np.argmin(np.abs(roll)))
+    gap0 = stance_heights(motion, v)
+    rec.update(torso_roll_before_deg=round(float(roll[zero]), 2), sensitivity_deg_per_deg=round(sensitivity, 3),
+               feet_gap_before_m=round(float(gap0[0] - gap0[1]), 4))
+    if abs(sensitivity) < LEAN_MIN_SENSITIVITY:
+        return motion, {**rec, "reason": "the camera sees the body from the front: a turn about its axis would lean "
+                                         "it forwards, not straighten it"}
+    if abs(roll[best]) > LEAN_TOLERANCE_DEG:
+        return motion, {**rec, "reason": f"no turn within {LEAN_MAX_DEG:g} deg makes the torso upright "
+                                         f"(best roll {roll[best]:.1f} deg)"}
+    from scipy.spatial.transform import Rotation
+
+    angle = float(grid[best])
+    L = motion.local_rotmats.copy()
+    L[:, 0] = Rotation.from_rotvec(axes * angle).as_matrix() @ L[:, 0]   # about the pelvis: it stays put
+    turned = Motion(L, motion.transl, motion.skeleton, motion.fps, motion.valid)
+    gap1 = stance_heights(turned, v)
+    transl = np.array(motion.transl, np.float64, copy=True)
+    transl[:, 2] += gap0.mean() - gap1.mean()                 # the feet's mean stance height kept
+    rec.update(applied=True, angle_deg=round(float(np.degrees(angle)), 2), torso_roll_after_deg=round(float(roll[best]), 2),
+               feet_gap_after_m=round(float(gap1[0] - gap1[1]), 4), shift_z_m=round(float(gap0.mean() - gap1.mean()), 4))
+    return Motion(L, transl, motion.skeleton, motion.fps, motion.valid, {**motion.meta, "lean": rec}), rec
 
 
 def grid_ticks(frame_times, fps: float = GRID_FPS) -> np.ndarray:
@@ -85,11 +177,24 @@ def to_grid(motion: Motion, frame_times: np.ndarray, fps: float = GRID_FPS) -> M
 def run(motion_cam: str | Path, camera_json: str | Path, video_json: str | Path, out_npz: str | Path,
         out_bvh: str | Path, cfg: dict | None = None, log: logging.Logger | None = None) -> dict:
     log = log or logging.getLogger("stages.raw_motion")
+    cfg = cfg or {}
     video = read_video_json(video_json)
     motion = load_motion(motion_cam)
     if motion.meta.get("frame") != "camera":
         raise InputError(motion_cam, f"expected a camera-frame motion, meta says frame={motion.meta.get('frame')!r}")
-    world = to_grid(to_world(motion, load_cam2world(camera_json, len(motion))), video["frame_times"])
+    cam2world = load_cam2world(camera_json, len(motion))
+    world = to_world(motion, cam2world)
+    if cfg.get("lean_correction", True):
+        world, lean = correct_lean(world, cam2world)
+        world.meta["lean"] = lean
+        if lean["applied"]:
+            log.info("lean: turned the body %.1f deg about the camera's horizontal axis: the torso's roll %.1f -> %.1f "
+                     "deg, the feet's stance heights %.1f -> %.1f cm apart", lean["angle_deg"],
+                     lean["torso_roll_before_deg"], lean["torso_roll_after_deg"],
+                     100 * abs(lean["feet_gap_before_m"]), 100 * abs(lean["feet_gap_after_m"]))
+        else:
+            log.info("lean: left as it is (%s)", lean["reason"])
+    world = to_grid(world, video["frame_times"])
     J = world.joints[world.valid]
     summary = {
         "frames": len(world), "valid_frames": int(world.valid.sum()), "fps": world.fps,

@@ -1,12 +1,15 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from scenemi.core import rotations as r
 from scenemi.errors import InputError
 from scenemi.core.motion import Motion, load_motion, save_motion
-from scenemi.core.skeleton import NUM_JOINTS, Skeleton
+from scenemi.core.retarget import import_motion
+from scenemi.core.skeleton import FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, Skeleton
 from stages import raw_motion
 
 
@@ -69,3 +72,96 @@ def test_grid_ticks_count_from_the_first_frame():
 
     # a clip whose first extracted frame is not at 0 s (a trimmed source, PROX time stamps)
     assert grid_ticks([12.0, 12.0 + 1 / 30, 12.0 + 2 / 30, 12.1 + 1 / 30]).tolist() == [0, 1, 2, 4]
+
+
+# ----------------------------------------------------------------------------------- lean
+MOCAP = Path(__file__).parent / "fixtures" / "mocap"
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return import_motion(MOCAP / "bandai_walk_normal_125.bvh").slice(0, 121)
+
+
+def camera_along(x_axis, n):
+    """(n, 4, 4) a level camera whose x axis is the horizontal ``x_axis`` (it looks across it)."""
+    x = np.array([x_axis[0], x_axis[1], 0.0])
+    x /= np.linalg.norm(x)
+    z = np.cross([0.0, 0.0, 1.0], x)            # forward, horizontal
+    y = np.cross(z, x)                          # down
+    M = np.eye(4)
+    M[:3, :3] = np.stack([x, y, z], 1)
+    return np.broadcast_to(M, (n, 4, 4)).copy()
+
+
+def leaned(m, axes, deg):
+    Rd = Rotation.from_rotvec(axes * np.radians(deg)).as_matrix()
+    L = m.local_rotmats.copy()
+    L[:, 0] = Rd @ L[:, 0]
+    return Motion(L, m.transl.copy(), m.skeleton, m.fps, m.valid, {})
+
+
+def stance_gap(m):
+    z = m.joints[:, list(FOOT_JOINTS), 2]
+    return np.percentile(z[:, 0], 10) - np.percentile(z[:, 1], 10)
+
+
+def spine_error_deg(a, b):
+    spine = lambda m: m.joints[:, JOINT_INDEX["neck"]] - m.joints[:, 0]  # noqa: E731
+    u, w = spine(a), spine(b)
+    cos = (u * w).sum(-1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(w, axis=-1)
+    return float(np.degrees(np.arccos(np.clip(cos, -1, 1))).mean())
+
+
+def test_lean_seen_from_the_side_is_straightened(walk):
+    travel = walk.transl[-1, :2] - walk.transl[0, :2]
+    c2w = camera_along(travel, len(walk))            # the camera sees the walker from the side
+    bad = leaned(walk, c2w[:, :3, 0], 12.0)          # BlazePose's lean: a sideways roll from there
+    assert spine_error_deg(bad, walk) > 10
+    fixed, rec = raw_motion.correct_lean(bad, c2w)
+    assert rec["applied"] and abs(rec["angle_deg"] + 12.0) < 2.0
+    assert abs(rec["torso_roll_before_deg"]) > 10 and abs(rec["torso_roll_after_deg"]) <= raw_motion.LEAN_TOLERANCE_DEG
+    assert abs(rec["sensitivity_deg_per_deg"]) > 0.9
+    assert spine_error_deg(fixed, walk) < 2.0 and abs(stance_gap(fixed)) < 0.01   # upright, feet level
+    toes = lambda m: raw_motion.stance_heights(m, m.valid).mean()  # noqa: E731
+    assert abs(toes(fixed) - toes(bad)) < 1e-6                     # and still on the same floor
+    assert np.allclose(fixed.joints[:, 0], bad.joints[:, 0] + [0, 0, rec["shift_z_m"]], atol=1e-4)  # the pelvis stays
+    # the mocap itself is barely turned
+    _, own = raw_motion.correct_lean(walk, c2w)
+    assert abs(own["angle_deg"]) < 3.0
+
+
+def test_lean_is_left_alone_where_it_cannot_be_told(walk):
+    travel = walk.transl[-1, :2] - walk.transl[0, :2]
+    front = camera_along([-travel[1], travel[0]], len(walk))     # seen from the front
+    bad = leaned(walk, front[:, :3, 0], 12.0)                    # ... the lean is a forward one
+    out, rec = raw_motion.correct_lean(bad, front)
+    assert not rec["applied"] and "from the front" in rec["reason"] and out is bad
+    # a lean beyond the searched range is not guessed at
+    side = camera_along(travel, len(walk))
+    out, rec = raw_motion.correct_lean(leaned(walk, side[:, :3, 0], 40.0), side)
+    assert not rec["applied"] and "upright" in rec["reason"]
+    # too few frames
+    assert not raw_motion.correct_lean(walk.slice(0, 5), side[:5])[1]["applied"]
+
+
+def test_run_corrects_the_lean_unless_asked_not_to(walk, tmp_path):
+    travel = walk.transl[-1, :2] - walk.transl[0, :2]
+    c2w = camera_along(travel, len(walk))
+    bad = leaned(walk, c2w[:, :3, 0], 10.0)
+    # the same motion in the camera frame
+    w2c = np.linalg.inv(c2w[0])
+    L = bad.local_rotmats.copy()
+    L[:, 0] = w2c[:3, :3] @ L[:, 0]
+    cam = Motion(L, bad.transl @ w2c[:3, :3].T + w2c[:3, 3], bad.skeleton, 30.0, meta={"frame": "camera"})
+    save_motion(tmp_path / "cam.npz", cam, frame="camera")
+    (tmp_path / "camera.json").write_text(json.dumps({"cam2world": c2w[0].tolist()}))
+    (tmp_path / "video.json").write_text(json.dumps({"fps": 30.0, "n_frames": len(cam), "width": 64, "height": 48,
+                                                     "frame_times": (np.arange(len(cam)) / 30).tolist()}))
+    args = (tmp_path / "cam.npz", tmp_path / "camera.json", tmp_path / "video.json")
+    raw_motion.run(*args, tmp_path / "on.npz", tmp_path / "on.bvh")
+    raw_motion.run(*args, tmp_path / "off.npz", tmp_path / "off.bvh", {"lean_correction": False})
+    on, off = load_motion(tmp_path / "on.npz"), load_motion(tmp_path / "off.npz")
+    assert on.meta["lean"]["applied"] and abs(on.meta["lean"]["angle_deg"] + 10.0) < 2.0
+    assert "lean" not in off.meta and np.allclose(off.joints, bad.joints, atol=1e-5)
+    assert spine_error_deg(on, walk) < 2.0 < spine_error_deg(off, walk)

@@ -6,7 +6,8 @@
 #   hmr/overlay.mp4 (the fitted skeleton on the video). A video with no person fails here with
 #   that message in its log (run with --keep-going so the others go on).
 #   The default backend runs on the CPU (MediaPipe), so the rule asks for no GPU.
-# raw_motion: camera -> world (camera.json), on the 30 fps grid -> hmr/motion_raw.npz + .bvh.
+# raw_motion: camera -> world (camera.json), the body's lean towards the camera levelled by its feet
+#   (`lean_correction`), on the 30 fps grid -> hmr/motion_raw.npz + .bvh.
 
 
 rule hmr:
@@ -41,6 +42,8 @@ rule raw_motion:
     output:
         motion_raw=LAYOUT.pattern("motion_raw"),
         motion_raw_bvh=LAYOUT.pattern("motion_raw_bvh"),
+    params:
+        cfg=stage_config("lean_correction"),
     log:
         log_path("raw_motion"),
     benchmark:
@@ -51,4 +54,4 @@ rule raw_motion:
 
         with stage_log("raw_motion", log[0]) as logger:
             raw_motion.run(input.motion_cam, input.camera_json, input.video_json, output.motion_raw,
-                           output.motion_raw_bvh, log=logger)
+                           output.motion_raw_bvh, params.cfg, log=logger)

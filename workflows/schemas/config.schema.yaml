@@ -121,6 +121,13 @@ properties:
       for some videos. It fixes the world's metric scale (the monocular scale comes from the
       body); null: BlazePose's own size (about 1.6 m for every adult). A value outside 0.5-2.5 is
       refused (centimetres are not metres).
+  lean_correction:
+    type: boolean
+    default: true
+    description: >-
+      Turn the raw body, about the camera's horizontal axis, by the angle that levels its two feet
+      (BlazePose leans it towards or away from the camera). Skipped by itself where the feet's
+      heights cannot tell (seen side by side).
   detectors:
     type: array
     items: {enum: [centernet, objectron]}
