@@ -183,13 +183,17 @@ def main(argv=None) -> int:
                                                                              "floor_contact")}
         summary["refined_not_worse_w_mpjpe"] = sum(r["refined"]["w_mpjpe100_m"] <= r["raw"]["w_mpjpe100_m"] + 1e-9
                                                    for r in ok)
+        # WA-MPJPE100 aligns each segment as a whole, not on its first two frames: a steadier verdict
+        summary["refined_not_worse_wa_mpjpe"] = sum(r["refined"]["wa_mpjpe100_m"] <= r["raw"]["wa_mpjpe100_m"] + 1e-9
+                                                    for r in ok)
         summary["refined_jerk_within_50pct"] = sum(abs(r["refined"]["jerk_vs_truth"] - 1) <= 0.5 for r in ok)
         summary["clips"] = len(ok)
         print(f"\nmean over {len(ok)} clips: " + "; ".join(
-            f"{m}: W-MPJPE100 {summary[m]['w_mpjpe100_m']:.3f} m, jerk x{summary[m]['jerk_vs_truth']:.2f} of the "
+            f"{m}: W-MPJPE100 {summary[m]['w_mpjpe100_m']:.3f} m, WA-MPJPE100 {summary[m]['wa_mpjpe100_m']:.3f} m, jerk x{summary[m]['jerk_vs_truth']:.2f} of the "
             f"truth's, skating {summary[m]['foot_skating']:.3f}, floor contact {summary[m]['floor_contact']:.2f}"
             for m in METHODS))
-        print(f"refined W-MPJPE100 no worse than raw on {summary['refined_not_worse_w_mpjpe']} of {len(ok)} clips; "
+        print(f"refined W-MPJPE100 no worse than raw on {summary['refined_not_worse_w_mpjpe']} of {len(ok)} clips "
+              f"(WA-MPJPE100: {summary['refined_not_worse_wa_mpjpe']}); "
               f"refined jerk within 50% of the truth's on {summary['refined_jerk_within_50pct']} of {len(ok)}")
     if args.json:
         import platform

@@ -92,7 +92,11 @@ class Config:
     lean_correction: bool = True
     """Turn the raw body, about the camera's horizontal axis, by the angle that levels its two feet
     (BlazePose leans it towards or away from the camera; :func:`stages.raw_motion.correct_lean`).
-    Skipped by itself where the feet's heights cannot tell (seen side by side)."""
+    Skipped by itself where the camera sees the body from the front."""
+    feet_on_floor: bool = True
+    """Slide the raw body, per frame, along the camera ray through its supporting toe until that toe
+    stands on the floor: the image fixes the ray, the floor the depth along it
+    (:func:`stages.raw_motion.put_feet_on_floor`)."""
     detectors: tuple = ("centernet", "objectron")
     """Learned object detectors of the detect stage (shipped ONNX models in ``stages/models/``),
     merged with the class-agnostic regions that stand on the floor. Empty: regions only."""

@@ -23,6 +23,23 @@ about its axis then leans the body forwards, which people do, and rolls it less 
 ``LEAN_MIN_SENSITIVITY`` degrees per degree) nothing is turned; likewise when no angle within
 ``LEAN_MAX_DEG`` does it. ``meta["lean"]`` records the angle, the roll before and after and the
 feet's stance-height gap before and after.
+
+Feet on the floor (``feet_on_floor``, on by default): the image fixes the ray from the camera to
+each joint, not the depth along it, and BlazePose's depth wanders: on the rendered furnished rooms
+the raw body floated up to 22-31 cm above the floor in a tenth of the frames (the camera looks
+down, so depth error is height error). :func:`put_feet_on_floor` slides the body, per frame,
+along the camera ray through its supporting toe, which keeps that toe's image position, until the
+toe stands ``STANCE_TOE_HEIGHT`` above the floor:
+
+1. Support: the lower toe, slower than ``SUPPORT_SPEED`` horizontally, on a ray at least
+   ``MIN_RAY_DROP`` downwards (a level ray cannot tell height from depth), needing a slide of at
+   most ``MAX_SLIDE_HEIGHT`` in height (higher, it may stand on something).
+2. The slide along the ray, lambda = (height wanted - toe height) / the ray's z, on those frames;
+   a running median of ``SLIDE_MEDIAN`` frames, interpolated across the other frames (flat
+   beyond the first and last), then a Gaussian of ``SLIDE_SIGMA`` frames.
+3. Every joint moves by lambda times that frame's ray: rotations are unchanged.
+
+``meta["feet_on_floor"]`` records the support fraction and the slide's median and largest size.
 """
 from __future__ import annotations
 
@@ -52,6 +69,18 @@ LEAN_TOLERANCE_DEG = 1.0
 #: ... on at least this many upright frames; the feet's stance height is this quantile (%) of a toe's height
 LEAN_MIN_FRAMES = 10
 STANCE_QUANTILE = 10.0
+#: Feet on the floor: a supporting toe joint stands this high above the floor (m; the rendered truth's
+#: planted toes, on the shipped body's sole, are 3.4-3.5 cm up) ...
+STANCE_TOE_HEIGHT = 0.034
+#: ... it moves slower than this horizontally (m/s) ...
+SUPPORT_SPEED = 1.0
+#: ... its camera ray drops at least this much per metre (a level ray cannot tell height from depth) ...
+MIN_RAY_DROP = 0.1
+#: ... and it is at most this far (m) above or below where it should be (further, it may stand on something)
+MAX_SLIDE_HEIGHT = 0.35
+#: ... the slide is a running median over SLIDE_MEDIAN frames, then a Gaussian of SLIDE_SIGMA frames
+SLIDE_MEDIAN = 5
+SLIDE_SIGMA = 3.0
 
 
 def load_cam2world(camera_json: str | Path, n_frames: int) -> np.ndarray:
@@ -145,6 +174,37 @@ def correct_lean(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
     return Motion(L, transl, motion.skeleton, motion.fps, motion.valid, {**motion.meta, "lean": rec}), rec
 
 
+def put_feet_on_floor(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
+    """The world-frame ``motion`` slid along each frame's camera ray through its supporting toe
+    until that toe stands on the floor (see the module doc), and a record of what was done."""
+    from scipy.ndimage import gaussian_filter1d, median_filter
+
+    v = np.asarray(motion.valid, bool)
+    T = len(motion)
+    toes = motion.joints[:, list(FOOT_JOINTS)]                              # (T, 2, 3)
+    lower = np.argmin(toes[..., 2], axis=1)
+    toe = toes[np.arange(T), lower]
+    speed = (np.linalg.norm(np.gradient(toes[..., :2], axis=0), axis=-1) * motion.fps)[np.arange(T), lower] \
+        if T >= 2 else np.zeros(T)
+    ray = toe - cam2world[:, :3, 3]
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True).clip(1e-9, None)
+    dz = STANCE_TOE_HEIGHT - toe[:, 2]
+    support = v & (speed < SUPPORT_SPEED) & (ray[:, 2] < -MIN_RAY_DROP) & (np.abs(dz) <= MAX_SLIDE_HEIGHT)   # 1.
+    rec: dict = {"applied": False, "support_fraction": round(float(support[v].mean()), 4) if v.any() else 0.0}
+    if support.sum() < 3:
+        return motion, {**rec, "reason": f"{int(support.sum())} frames with a supporting toe on a downward ray"}
+    t = np.arange(T)
+    lam = dz[support] / ray[support, 2]                                                                     # 2.
+    lam = np.interp(t, t[support], median_filter(lam, min(SLIDE_MEDIAN, len(lam)), mode="nearest"))
+    lam = gaussian_filter1d(lam, SLIDE_SIGMA, mode="nearest")
+    transl = np.asarray(motion.transl, np.float64) + lam[:, None] * ray                                      # 3.
+    size = np.abs(lam[v])
+    rec.update(applied=True, slide_median_m=round(float(np.median(size)), 4), slide_max_m=round(float(size.max()), 4),
+               height_median_m=round(float(np.median(np.abs(lam * ray[:, 2])[v])), 4))
+    return Motion(motion.local_rotmats, transl, motion.skeleton, motion.fps, motion.valid,
+                  {**motion.meta, "feet_on_floor": rec}), rec
+
+
 def grid_ticks(frame_times, fps: float = GRID_FPS) -> np.ndarray:
     """The grid frame of each extracted frame: the ``fps`` grid starts at the first frame's time."""
     times = np.asarray(frame_times, dtype=np.float64)
@@ -194,6 +254,15 @@ def run(motion_cam: str | Path, camera_json: str | Path, video_json: str | Path,
                      100 * abs(lean["feet_gap_before_m"]), 100 * abs(lean["feet_gap_after_m"]))
         else:
             log.info("lean: left as it is (%s)", lean["reason"])
+    if cfg.get("feet_on_floor", True):
+        world, floor = put_feet_on_floor(world, cam2world)
+        world.meta["feet_on_floor"] = floor
+        if floor["applied"]:
+            log.info("feet on the floor: slid the body along the camera's rays by %.1f cm in the median frame (at most "
+                     "%.1f cm), a supporting toe in %.0f%% of the frames", 100 * floor["slide_median_m"],
+                     100 * floor["slide_max_m"], 100 * floor["support_fraction"])
+        else:
+            log.info("feet on the floor: left as it is (%s)", floor["reason"])
     world = to_grid(world, video["frame_times"])
     J = world.joints[world.valid]
     summary = {

@@ -15,7 +15,7 @@ def test_defaults_applied():
                    "image_fps": 30, "jpeg_quality": 95, "resize_max": None, "intrinsics": None,
                    "calibration_file": None, "fov_prior_deg": 60.0, "static_camera": "auto",
                    "pose_model_complexity": 1, "min_pose_confidence": 0.5, "mask_threshold": 0.5,
-                   "subject_height_m": None, "lean_correction": True, "detectors": ["centernet", "objectron"], "detector_thresholds": {},
+                   "subject_height_m": None, "lean_correction": True, "feet_on_floor": True, "detectors": ["centernet", "objectron"], "detector_thresholds": {},
                    "depth_backend": "geometric", "depth_model": None, "depth_person_probe": True,
                    "furniture": None, "objects_external_command": None, "objects_backend": "catalogue",
                    "objects_external_timeout_s": 600, "objects_support": True, "objects_walls": False,

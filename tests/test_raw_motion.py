@@ -165,3 +165,78 @@ def test_run_corrects_the_lean_unless_asked_not_to(walk, tmp_path):
     assert on.meta["lean"]["applied"] and abs(on.meta["lean"]["angle_deg"] + 10.0) < 2.0
     assert "lean" not in off.meta and np.allclose(off.joints, bad.joints, atol=1e-5)
     assert spine_error_deg(on, walk) < 2.0 < spine_error_deg(off, walk)
+
+
+# -------------------------------------------------------------------------- feet on the floor
+def side_camera(walk, distance=4.0, height=1.4):
+    """(T, 4, 4) a static camera ``distance`` m to the side of the walk's middle, ``height`` m up."""
+    travel = walk.transl[-1, :2] - walk.transl[0, :2]
+    c2w = camera_along(travel, len(walk))
+    mid = walk.transl[len(walk) // 2]
+    forward = c2w[0, :3, 2]
+    c2w[:, :3, 3] = [mid[0] - distance * forward[0], mid[1] - distance * forward[1], height]
+    return c2w
+
+
+def slid(m, c2w, lam):
+    """``m`` moved by ``lam`` (T,) m along each frame's camera ray through its lower toe."""
+    toes = m.joints[:, list(FOOT_JOINTS)]
+    toe = toes[np.arange(len(m)), np.argmin(toes[..., 2], axis=1)]
+    ray = toe - c2w[:, :3, 3]
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    return Motion(m.local_rotmats, m.transl + lam[:, None] * ray, m.skeleton, m.fps, m.valid, {})
+
+
+def project(points, c2w):
+    w2c = np.linalg.inv(c2w)
+    x = np.einsum("tij,tj->ti", w2c[:, :3, :3], points) + w2c[:, :3, 3]
+    return x[:, :2] / x[:, 2:]
+
+
+def test_feet_on_floor_undoes_a_depth_error_along_the_rays(walk):
+    c2w = side_camera(walk)
+    t = np.arange(len(walk))
+    lam = 0.4 * np.sin(2 * np.pi * t / 120.0)        # BlazePose's depth wandering 40 cm
+    bad = slid(walk, c2w, lam)
+    toe_z = lambda m: m.joints[:, list(FOOT_JOINTS), 2].min(1)  # noqa: E731
+    assert np.abs(toe_z(bad) - toe_z(walk)).max() > 0.1        # 10+ cm in and out of the floor
+    fixed, rec = raw_motion.put_feet_on_floor(bad, c2w)
+    assert rec["applied"] and rec["support_fraction"] > 0.5
+    err = np.linalg.norm(fixed.transl - walk.transl, axis=1)
+    assert np.median(err) < 0.03 and np.linalg.norm(bad.transl - walk.transl, axis=1).mean() > 0.2
+    assert np.median(np.abs(toe_z(fixed) - toe_z(walk))) < 0.01
+    # each frame's supporting toe is where the image saw it, and the rotations are untouched
+    toes = bad.joints[:, list(FOOT_JOINTS)]
+    lower = np.argmin(toes[..., 2], axis=1)
+    seen = project(toes[t, lower], c2w)
+    kept = project(fixed.joints[:, list(FOOT_JOINTS)][t, lower], c2w)
+    assert np.abs(kept - seen).max() < 1e-9 and np.array_equal(fixed.local_rotmats, bad.local_rotmats)
+    # the mocap on its own floor barely moves
+    own, _ = raw_motion.put_feet_on_floor(walk, c2w)
+    assert np.median(np.linalg.norm(own.transl - walk.transl, axis=1)) < 0.02
+
+
+def test_feet_on_floor_needs_a_ray_that_looks_down(walk):
+    level = side_camera(walk, height=0.03)                       # the camera at the feet's height
+    out, rec = raw_motion.put_feet_on_floor(slid(walk, level, np.full(len(walk), 0.3)), level)
+    assert not rec["applied"] and "downward ray" in rec["reason"]
+
+
+def test_run_puts_feet_on_floor_unless_asked_not_to(walk, tmp_path):
+    c2w = side_camera(walk)
+    bad = slid(walk, c2w, np.full(len(walk), 0.3))             # 30 cm too far along every ray
+    w2c = np.linalg.inv(c2w[0])
+    L = bad.local_rotmats.copy()
+    L[:, 0] = w2c[:3, :3] @ L[:, 0]
+    cam = Motion(L, bad.transl @ w2c[:3, :3].T + w2c[:3, 3], bad.skeleton, 30.0, meta={"frame": "camera"})
+    save_motion(tmp_path / "cam.npz", cam, frame="camera")
+    (tmp_path / "camera.json").write_text(json.dumps({"cam2world": c2w[0].tolist()}))
+    (tmp_path / "video.json").write_text(json.dumps({"fps": 30.0, "n_frames": len(cam), "width": 64, "height": 48,
+                                                     "frame_times": (np.arange(len(cam)) / 30).tolist()}))
+    args = (tmp_path / "cam.npz", tmp_path / "camera.json", tmp_path / "video.json")
+    raw_motion.run(*args, tmp_path / "on.npz", tmp_path / "on.bvh", {"lean_correction": False})
+    raw_motion.run(*args, tmp_path / "off.npz", tmp_path / "off.bvh", {"lean_correction": False, "feet_on_floor": False})
+    on, off = load_motion(tmp_path / "on.npz"), load_motion(tmp_path / "off.npz")
+    assert on.meta["feet_on_floor"]["applied"] and "feet_on_floor" not in off.meta
+    assert np.median(np.linalg.norm(on.transl - walk.transl, axis=1)) < 0.03
+    assert np.allclose(off.transl, bad.transl, atol=1e-5)

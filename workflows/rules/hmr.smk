@@ -6,8 +6,9 @@
 #   hmr/overlay.mp4 (the fitted skeleton on the video). A video with no person fails here with
 #   that message in its log (run with --keep-going so the others go on).
 #   The default backend runs on the CPU (MediaPipe), so the rule asks for no GPU.
-# raw_motion: camera -> world (camera.json), the body's lean towards the camera levelled by its feet
-#   (`lean_correction`), on the 30 fps grid -> hmr/motion_raw.npz + .bvh.
+# raw_motion: camera -> world (camera.json), the body's lean towards the camera turned back
+#   (`lean_correction`), its supporting toe slid along the camera ray onto the floor (`feet_on_floor`),
+#   on the 30 fps grid -> hmr/motion_raw.npz + .bvh.
 
 
 rule hmr:
@@ -43,7 +44,7 @@ rule raw_motion:
         motion_raw=LAYOUT.pattern("motion_raw"),
         motion_raw_bvh=LAYOUT.pattern("motion_raw_bvh"),
     params:
-        cfg=stage_config("lean_correction"),
+        cfg=stage_config("lean_correction", "feet_on_floor"),
     log:
         log_path("raw_motion"),
     benchmark:

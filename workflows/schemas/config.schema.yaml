@@ -126,8 +126,14 @@ properties:
     default: true
     description: >-
       Turn the raw body, about the camera's horizontal axis, by the angle that levels its two feet
-      (BlazePose leans it towards or away from the camera). Skipped by itself where the feet's
-      heights cannot tell (seen side by side).
+      (BlazePose leans it towards or away from the camera). Skipped by itself where the camera sees
+      the body from the front.
+  feet_on_floor:
+    type: boolean
+    default: true
+    description: >-
+      Slide the raw body, per frame, along the camera ray through its supporting toe until that
+      toe stands on the floor: the image fixes the ray, the floor the depth along it.
   detectors:
     type: array
     items: {enum: [centernet, objectron]}

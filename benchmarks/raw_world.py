@@ -1,13 +1,14 @@
-"""The raw body's lean towards the camera, with and without ``lean_correction``, against the truth.
+"""The raw world motion's two corrections, ``lean_correction`` and ``feet_on_floor``, against the truth.
 
-    python benchmarks/lean.py [--results DIR] [--clips NAME|GLOB ...] [--truth DIR] [--json OUT]
-                              [--picture PNG --picture-clip NAME]
+    python benchmarks/raw_world.py [--results DIR] [--clips NAME|GLOB ...] [--truth DIR] [--json OUT]
+                                   [--picture PNG --picture-clip NAME]
 
 Reads what a workflow run left in ``--results`` (``hmr/motion_cam.npz``, ``camera/camera.json``,
 ``frames/video.json``; the end-to-end benchmark's folder by default) for every clip with a true
-motion, and builds the raw world motion twice, as the ``raw_motion`` stage does: without the lean
-correction and with it (:func:`stages.raw_motion.correct_lean`). Per clip and per version, on the
-frames the truth covers:
+motion, and builds the raw world motion three times, as the ``raw_motion`` stage does: ``plain``
+(neither correction), ``lean`` (:func:`stages.raw_motion.correct_lean`) and ``both`` (then
+:func:`stages.raw_motion.put_feet_on_floor`, the default). Per clip and per version, on the frames
+the truth covers:
 
 * ``roll_deg``: the torso's median sideways roll (:func:`stages.raw_motion.torso_roll`); the
   truth's beside it;
@@ -15,11 +16,13 @@ frames the truth covers:
   (pelvis to neck) and the truth's: the error the correction is after;
 * ``pose_m``: pelvis-relative MPJPE in world axes (no rotation alignment: the body's pose and its
   orientation in the world);
-* ``w_mpjpe100_m``: W-MPJPE100 (as ``benchmarks/end_to_end.py``);
-* ``feet_gap_m``: left minus right toe stance height (:func:`stages.raw_motion.stance_heights`).
+* ``w_mpjpe100_m``, ``wa_mpjpe100_m``, ``rte_pct``: as ``benchmarks/end_to_end.py`` and
+  ``benchmarks/world.py``;
+* ``feet_gap_m``: left minus right toe stance height (:func:`stages.raw_motion.stance_heights`);
+* ``toe_p90_m``: the 90th percentile of the lower toe's height (a body that floats).
 
 ``--picture`` draws one clip's skeletons, pelvis-centred, as seen along the camera's horizontal
-axis (where the lean shows) at a few frames: without, with, and the truth.
+axis (where the lean shows) at a few frames: plain, lean corrected, and the truth.
 
 Takes a few seconds; it runs no stage.
 """
@@ -42,7 +45,7 @@ from pipeline.formats import read_video_json  # noqa: E402
 from pipeline.paths import Layout  # noqa: E402
 from scenemi.core import metrics as M  # noqa: E402
 from scenemi.core.motion import load_motion  # noqa: E402
-from scenemi.core.skeleton import JOINT_INDEX  # noqa: E402
+from scenemi.core.skeleton import FOOT_JOINTS, JOINT_INDEX  # noqa: E402
 from stages import raw_motion as rm  # noqa: E402
 
 NECK, LHIP, RHIP = JOINT_INDEX["neck"], JOINT_INDEX["l_hip"], JOINT_INDEX["r_hip"]
@@ -55,14 +58,19 @@ def _angle_about(u: np.ndarray, w: np.ndarray, axes: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2((np.cross(u, w) * axes).sum(-1), (u * w).sum(-1)))
 
 
+VERSIONS = ("plain", "lean", "both")
+
+
 def _versions(clip: str, results: Path):
-    """(video, cam2world, without, with, record): the clip's raw world motion both ways, per source frame."""
+    """(video, cam2world, {version: motion}, records): the clip's raw world motion, per source frame."""
     lay = Layout(results)
     cam = load_motion(lay.motion_cam(clip))
     cam2world = rm.load_cam2world(lay.camera_json(clip), len(cam))
     plain = rm.to_world(cam, cam2world)
-    corrected, rec = rm.correct_lean(plain, cam2world)
-    return read_video_json(lay.video_json(clip)), cam2world, plain, corrected, rec
+    lean, lean_rec = rm.correct_lean(plain, cam2world)
+    both, floor_rec = rm.put_feet_on_floor(lean, cam2world)
+    return (read_video_json(lay.video_json(clip)), cam2world, {"plain": plain, "lean": lean, "both": both},
+            {"lean": lean_rec, "feet_on_floor": floor_rec})
 
 
 def picture(path: Path, clip: str, results: Path, truth: Path, n: int = 5) -> None:
@@ -73,7 +81,8 @@ def picture(path: Path, clip: str, results: Path, truth: Path, n: int = 5) -> No
 
     from scenemi.core.skeleton import PARENTS
 
-    video, cam2world, plain, corrected, rec = _versions(clip, results)
+    video, cam2world, motions, recs = _versions(clip, results)
+    plain, corrected, rec = motions["plain"], motions["lean"], recs["lean"]
     true = load_motion(truth / f"{clip}.motion.npz")
     frames = np.linspace(0, min(len(plain), len(true)) - 1, n + 2).astype(int)[1:-1]
     fig, axs = plt.subplots(1, n, figsize=(2.2 * n, 3.6), sharey=True)
@@ -102,10 +111,10 @@ def picture(path: Path, clip: str, results: Path, truth: Path, n: int = 5) -> No
 
 
 def evaluate_clip(clip: str, results: Path, truth: Path) -> dict:
-    video, cam2world, plain, corrected, rec = _versions(clip, results)
+    video, cam2world, motions, recs = _versions(clip, results)
     true = load_motion(truth / f"{clip}.motion.npz")
-    row: dict = {"clip": clip, "lean": rec}
-    for name, m in (("without", plain), ("with", corrected)):
+    row: dict = {"clip": clip, "records": recs}
+    for name, m in motions.items():
         g = rm.to_grid(m, video["frame_times"])
         idx = world.grid_source_indices(video, g)
         inside = (idx >= 0) & (idx < len(true))
@@ -120,35 +129,43 @@ def evaluate_clip(clip: str, results: Path, truth: Path) -> dict:
         axes = cam2world[src, :3, 0][v]
         axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
         gap = rm.stance_heights(g, v)
+        w = M.compute_world_metrics(g.joints, G, g.fps, valid=v)
         row[name] = {
             "roll_deg": float(np.median(rm.torso_roll(J[:, NECK] - J[:, 0], J[:, LHIP] - J[:, RHIP]))),
             "lean_error_deg": float(np.median(np.abs(_angle_about(J[:, NECK] - J[:, 0], Gv[:, NECK] - Gv[:, 0], axes)))),
             "pose_m": float(np.linalg.norm((J - J[:, :1]) - (Gv - Gv[:, :1]), axis=-1).mean()),
-            "w_mpjpe100_m": M.compute_world_metrics(g.joints, G, g.fps, valid=v)["w_mpjpe100"],
+            "w_mpjpe100_m": w["w_mpjpe100"], "wa_mpjpe100_m": w["wa_mpjpe100"], "rte_pct": w["rte"],
             "feet_gap_m": float(gap[0] - gap[1]),
+            "toe_p90_m": float(np.percentile(J[:, list(FOOT_JOINTS), 2].min(axis=1), 90)),
         }
-        if name == "without":
+        if name == "plain":
             row["truth_roll_deg"] = float(np.median(rm.torso_roll(Gv[:, NECK] - Gv[:, 0], Gv[:, LHIP] - Gv[:, RHIP])))
     return row
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| clip | turned (deg) | torso roll without / with (truth), deg | lean error without / with, deg "
-             "| pose error without / with, m | W-MPJPE100 without / with, m | feet gap without / with, cm |",
-             "|" + "---|" * 7]
+    lines = ["| clip | lean turned (deg) | torso roll plain / lean (truth), deg | lean error plain / lean, deg "
+             "| pose error plain / lean, m | feet slid (median, cm) | W-MPJPE100 plain / lean / both, m "
+             "| WA-MPJPE100 plain / lean / both, m | RTE plain / lean / both, % | lower toe p90 plain / both, cm |",
+             "|" + "---|" * 10]
     for r in rows:
-        a, b, lean = r["without"], r["with"], r["lean"]
+        a, b, c = r["plain"], r["lean"], r["both"]
+        lean, floor = r["records"]["lean"], r["records"]["feet_on_floor"]
         turned = f"{lean['angle_deg']:+.1f}" if lean["applied"] else "no (" + lean["reason"].split(":")[0] + ")"
+        slid = f"{100 * floor['slide_median_m']:.1f}" if floor["applied"] else "no"
+        three = lambda k, f="{:.3f}": " / ".join(f.format(x[k]) for x in (a, b, c))  # noqa: E731
         lines.append(f"| {r['clip']} | {turned} | {a['roll_deg']:.1f} / {b['roll_deg']:.1f} ({r['truth_roll_deg']:.1f}) "
                      f"| {a['lean_error_deg']:.1f} / {b['lean_error_deg']:.1f} | {a['pose_m']:.3f} / {b['pose_m']:.3f} "
-                     f"| {a['w_mpjpe100_m']:.3f} / {b['w_mpjpe100_m']:.3f} "
-                     f"| {100 * a['feet_gap_m']:.1f} / {100 * b['feet_gap_m']:.1f} |")
-    mean = {k: (np.mean([r["without"][k] for r in rows]), np.mean([r["with"][k] for r in rows]))
-            for k in ("lean_error_deg", "pose_m", "w_mpjpe100_m")}
+                     f"| {slid} | {three('w_mpjpe100_m')} | {three('wa_mpjpe100_m')} | {three('rte_pct', '{:.1f}')} "
+                     f"| {100 * a['toe_p90_m']:.0f} / {100 * c['toe_p90_m']:.0f} |")
+    mean = {k: [np.mean([r[v][k] for r in rows]) for v in VERSIONS]
+            for k in ("lean_error_deg", "pose_m", "w_mpjpe100_m", "wa_mpjpe100_m", "rte_pct")}
     lines.append("")
-    lines.append(f"mean over {len(rows)} clips, without / with: lean error {mean['lean_error_deg'][0]:.1f} / "
-                 f"{mean['lean_error_deg'][1]:.1f} deg, pose error {mean['pose_m'][0]:.3f} / {mean['pose_m'][1]:.3f} m, "
-                 f"W-MPJPE100 {mean['w_mpjpe100_m'][0]:.3f} / {mean['w_mpjpe100_m'][1]:.3f} m")
+    lines.append(f"mean over {len(rows)} clips, plain / lean / both: lean error " + " / ".join(f"{x:.1f}" for x in mean["lean_error_deg"])
+                 + " deg, pose error " + " / ".join(f"{x:.3f}" for x in mean["pose_m"])
+                 + " m, W-MPJPE100 " + " / ".join(f"{x:.3f}" for x in mean["w_mpjpe100_m"])
+                 + " m, WA-MPJPE100 " + " / ".join(f"{x:.3f}" for x in mean["wa_mpjpe100_m"])
+                 + " m, RTE " + " / ".join(f"{x:.1f}" for x in mean["rte_pct"]) + " %")
     return "\n".join(lines)
 
 
@@ -158,13 +175,13 @@ def main(argv=None) -> int:
     ap.add_argument("--clips", nargs="*", help="clip names or globs (default: every clip with a true motion)")
     ap.add_argument("--truth", type=Path, default=TRUTH)
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--picture", type=Path, help="PNG of one clip's skeletons without / with the correction")
+    ap.add_argument("--picture", type=Path, help="PNG of one clip's skeletons, plain / lean corrected / truth")
     ap.add_argument("--picture-clip", default="track_walk")
     args = ap.parse_args(argv)
     rows = [evaluate_clip(c, args.results, args.truth) for c in clips_with_truth(args.truth, args.clips)
             if Layout(args.results).motion_cam(c).is_file()]
     if not rows:
-        raise SystemExit(f"lean.py: no clip with hmr/motion_cam.npz in {args.results}")
+        raise SystemExit(f"raw_world.py: no clip with hmr/motion_cam.npz in {args.results}")
     print(markdown(rows))
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
