@@ -145,20 +145,25 @@ def test_lean_is_left_alone_where_it_cannot_be_told(walk):
     assert not raw_motion.correct_lean(walk.slice(0, 5), side[:5])[1]["applied"]
 
 
+def stage_inputs(folder, world, c2w):
+    """The raw_motion stage's three inputs for ``world`` seen by a static camera ``c2w`` (4, 4):
+    the camera-frame motion, camera.json and video.json."""
+    w2c = np.linalg.inv(c2w)
+    L = world.local_rotmats.copy()
+    L[:, 0] = w2c[:3, :3] @ L[:, 0]
+    cam = Motion(L, world.transl @ w2c[:3, :3].T + w2c[:3, 3], world.skeleton, 30.0, meta={"frame": "camera"})
+    save_motion(folder / "cam.npz", cam, frame="camera")
+    (folder / "camera.json").write_text(json.dumps({"cam2world": c2w.tolist()}))
+    (folder / "video.json").write_text(json.dumps({"fps": 30.0, "n_frames": len(cam), "width": 64, "height": 48,
+                                                   "frame_times": (np.arange(len(cam)) / 30).tolist()}))
+    return folder / "cam.npz", folder / "camera.json", folder / "video.json"
+
+
 def test_run_corrects_the_lean_unless_asked_not_to(walk, tmp_path):
     travel = walk.transl[-1, :2] - walk.transl[0, :2]
     c2w = camera_along(travel, len(walk))
     bad = leaned(walk, c2w[:, :3, 0], 10.0)
-    # the same motion in the camera frame
-    w2c = np.linalg.inv(c2w[0])
-    L = bad.local_rotmats.copy()
-    L[:, 0] = w2c[:3, :3] @ L[:, 0]
-    cam = Motion(L, bad.transl @ w2c[:3, :3].T + w2c[:3, 3], bad.skeleton, 30.0, meta={"frame": "camera"})
-    save_motion(tmp_path / "cam.npz", cam, frame="camera")
-    (tmp_path / "camera.json").write_text(json.dumps({"cam2world": c2w[0].tolist()}))
-    (tmp_path / "video.json").write_text(json.dumps({"fps": 30.0, "n_frames": len(cam), "width": 64, "height": 48,
-                                                     "frame_times": (np.arange(len(cam)) / 30).tolist()}))
-    args = (tmp_path / "cam.npz", tmp_path / "camera.json", tmp_path / "video.json")
+    args = stage_inputs(tmp_path, bad, c2w[0])
     raw_motion.run(*args, tmp_path / "on.npz", tmp_path / "on.bvh")
     raw_motion.run(*args, tmp_path / "off.npz", tmp_path / "off.bvh", {"lean_correction": False})
     on, off = load_motion(tmp_path / "on.npz"), load_motion(tmp_path / "off.npz")
@@ -225,15 +230,7 @@ def test_feet_on_floor_needs_a_ray_that_looks_down(walk):
 def test_run_puts_feet_on_floor_unless_asked_not_to(walk, tmp_path):
     c2w = side_camera(walk)
     bad = slid(walk, c2w, np.full(len(walk), 0.3))             # 30 cm too far along every ray
-    w2c = np.linalg.inv(c2w[0])
-    L = bad.local_rotmats.copy()
-    L[:, 0] = w2c[:3, :3] @ L[:, 0]
-    cam = Motion(L, bad.transl @ w2c[:3, :3].T + w2c[:3, 3], bad.skeleton, 30.0, meta={"frame": "camera"})
-    save_motion(tmp_path / "cam.npz", cam, frame="camera")
-    (tmp_path / "camera.json").write_text(json.dumps({"cam2world": c2w[0].tolist()}))
-    (tmp_path / "video.json").write_text(json.dumps({"fps": 30.0, "n_frames": len(cam), "width": 64, "height": 48,
-                                                     "frame_times": (np.arange(len(cam)) / 30).tolist()}))
-    args = (tmp_path / "cam.npz", tmp_path / "camera.json", tmp_path / "video.json")
+    args = stage_inputs(tmp_path, bad, c2w[0])
     raw_motion.run(*args, tmp_path / "on.npz", tmp_path / "on.bvh", {"lean_correction": False})
     raw_motion.run(*args, tmp_path / "off.npz", tmp_path / "off.bvh", {"lean_correction": False, "feet_on_floor": False})
     on, off = load_motion(tmp_path / "on.npz"), load_motion(tmp_path / "off.npz")
