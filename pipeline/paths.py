@@ -10,7 +10,7 @@ rules take their paths from here, so the layout is changed in one place only::
     <results>/<video>/camera/camera.json
     <results>/<video>/detect/objects.json     + masks/, floor.png, overlay.jpg
     <results>/<video>/depth/depth.npz         + depth.png
-    <results>/<video>/hmr/motion_raw.npz
+    <results>/<video>/hmr/motion_raw.npz      + motion_raw.bvh, raw_world.png
     <results>/<video>/objects/objects.json    + one mesh per object, overlay.jpg
     <results>/<video>/scene/                  scene.glb, scene.ply, sdf.npz, objects.json, preview.png
     <results>/<video>/keyframes/keyframes.npz
@@ -67,6 +67,7 @@ _ARTIFACTS: dict[str, tuple[str, str | None]] = {
     "motion_cam": ("hmr", "motion_cam.npz"),
     "motion_raw": ("hmr", "motion_raw.npz"),
     "motion_raw_bvh": ("hmr", "motion_raw.bvh"),
+    "raw_world_plot": ("hmr", "raw_world.png"),
     "hmr_overlay": ("hmr", "overlay.mp4"),
     "objects_dir": ("objects", None),
     "objects_json": ("objects", "objects.json"),
@@ -217,6 +218,10 @@ class Layout:
     def motion_raw_bvh(self, video: str) -> Path:
         """``hmr/motion_raw.bvh``: the same as SMPL-22 BVH."""
         return self._artifact("motion_raw_bvh", video)
+
+    def raw_world_plot(self, video: str) -> Path:
+        """``hmr/raw_world.png``: the raw_motion stage's two corrections over time (lean, feet on the floor)."""
+        return self._artifact("raw_world_plot", video)
 
     def hmr_overlay(self, video: str) -> Path:
         """``hmr/overlay.mp4``: the fitted skeleton projected on the video."""

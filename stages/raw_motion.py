@@ -3,8 +3,9 @@ on the 30 fps grid.
 
 Inputs: ``hmr/motion_cam.npz`` (camera frame, one pose per extracted frame), ``camera/camera.json``
 (``cam2world``: one 4x4 for a static camera or one per frame) and ``frames/video.json`` (the time
-of every frame). Outputs: ``hmr/motion_raw.npz`` (world frame: z up, floor z = 0) and
-``hmr/motion_raw.bvh``.
+of every frame). Outputs: ``hmr/motion_raw.npz`` (world frame: z up, floor z = 0),
+``hmr/motion_raw.bvh`` and ``hmr/raw_world.png`` (the two corrections below over time: the
+torso's roll and the lower toe's height before and after, and the slide along the rays).
 
 Frames of a source slower than 30 fps land on their nearest 30 fps tick; the ticks between them
 are marked ``valid = False`` (their pose is a copy of the nearest observed one only so the arrays
@@ -205,6 +206,56 @@ def put_feet_on_floor(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, di
                   {**motion.meta, "feet_on_floor": rec}), rec
 
 
+def plot(path, camera: Motion, leaned: Motion, world: Motion, fps: float, lean: dict, floor: dict) -> None:
+    """``hmr/raw_world.png``: per frame, the torso's roll and the lower toe's height as placed by the
+    camera (``camera``, in the world), after the lean correction (``leaned``) and on the floor
+    (``world``), and the slide between the last two."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from scenemi.core.io.atomic import atomic_path
+
+    t = np.arange(len(camera)) / fps
+    v = np.asarray(camera.valid, bool)
+
+    def roll(m):
+        J = m.joints
+        return np.where(v, torso_roll(J[:, JOINT_INDEX["neck"]] - J[:, 0],
+                                      J[:, JOINT_INDEX["l_hip"]] - J[:, JOINT_INDEX["r_hip"]]), np.nan)
+
+    def toe(m):
+        return np.where(v, m.joints[:, list(FOOT_JOINTS), 2].min(axis=1), np.nan)
+
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7), sharex=True)
+    axes[0].plot(t, roll(camera), color="0.6", lw=1, label="as placed by the camera")
+    axes[0].plot(t, roll(leaned), color="tab:blue", lw=1.5, label="lean corrected")
+    axes[0].axhline(0.0, color="k", lw=0.6)
+    axes[0].set_ylabel("torso roll (deg)")
+    axes[0].set_title("lean: " + (f"turned {lean['angle_deg']:+.1f} deg about the camera's horizontal axis"
+                                  if lean.get("applied") else f"left as it is ({lean.get('reason', 'off')})"), fontsize=9)
+    axes[1].plot(t, 100 * toe(leaned), color="0.6", lw=1, label="before")
+    axes[1].plot(t, 100 * toe(world), color="tab:blue", lw=1.5, label="feet on the floor")
+    axes[1].axhline(100 * STANCE_TOE_HEIGHT, color="tab:green", lw=0.8, ls="--", label="a planted toe")
+    axes[1].axhline(0.0, color="k", lw=0.6)
+    axes[1].set_ylabel("lower toe height (cm)")
+    slide = np.where(v, np.linalg.norm(world.transl - leaned.transl, axis=1), np.nan)
+    axes[2].plot(t, 100 * slide, color="tab:purple", lw=1.5)
+    axes[2].set_ylabel("slide along the ray (cm)")
+    axes[2].set_title("feet on the floor: " + (f"a supporting toe in {100 * floor['support_fraction']:.0f}% of the "
+                                               f"frames, median slide {100 * floor['slide_median_m']:.1f} cm"
+                                               if floor.get("applied") else f"left as it is ({floor.get('reason', 'off')})"),
+                      fontsize=9)
+    for ax in axes[:2]:
+        ax.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
+    plt.close(fig)
+
+
 def grid_ticks(frame_times, fps: float = GRID_FPS) -> np.ndarray:
     """The grid frame of each extracted frame: the ``fps`` grid starts at the first frame's time."""
     times = np.asarray(frame_times, dtype=np.float64)
@@ -235,7 +286,8 @@ def to_grid(motion: Motion, frame_times: np.ndarray, fps: float = GRID_FPS) -> M
 
 
 def run(motion_cam: str | Path, camera_json: str | Path, video_json: str | Path, out_npz: str | Path,
-        out_bvh: str | Path, cfg: dict | None = None, log: logging.Logger | None = None) -> dict:
+        out_bvh: str | Path, cfg: dict | None = None, log: logging.Logger | None = None,
+        out_plot: str | Path | None = None) -> dict:
     log = log or logging.getLogger("stages.raw_motion")
     cfg = cfg or {}
     video = read_video_json(video_json)
@@ -243,7 +295,8 @@ def run(motion_cam: str | Path, camera_json: str | Path, video_json: str | Path,
     if motion.meta.get("frame") != "camera":
         raise InputError(motion_cam, f"expected a camera-frame motion, meta says frame={motion.meta.get('frame')!r}")
     cam2world = load_cam2world(camera_json, len(motion))
-    world = to_world(motion, cam2world)
+    world = placed = to_world(motion, cam2world)
+    lean = floor = {}
     if cfg.get("lean_correction", True):
         world, lean = correct_lean(world, cam2world)
         world.meta["lean"] = lean
@@ -254,6 +307,7 @@ def run(motion_cam: str | Path, camera_json: str | Path, video_json: str | Path,
                      100 * abs(lean["feet_gap_before_m"]), 100 * abs(lean["feet_gap_after_m"]))
         else:
             log.info("lean: left as it is (%s)", lean["reason"])
+    leaned = world
     if cfg.get("feet_on_floor", True):
         world, floor = put_feet_on_floor(world, cam2world)
         world.meta["feet_on_floor"] = floor
@@ -263,6 +317,8 @@ def run(motion_cam: str | Path, camera_json: str | Path, video_json: str | Path,
                      100 * floor["slide_max_m"], 100 * floor["support_fraction"])
         else:
             log.info("feet on the floor: left as it is (%s)", floor["reason"])
+    if out_plot is not None:
+        plot(out_plot, placed, leaned, world, motion.fps, lean, floor)
     world = to_grid(world, video["frame_times"])
     J = world.joints[world.valid]
     summary = {

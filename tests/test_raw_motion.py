@@ -164,8 +164,9 @@ def test_run_corrects_the_lean_unless_asked_not_to(walk, tmp_path):
     c2w = camera_along(travel, len(walk))
     bad = leaned(walk, c2w[:, :3, 0], 10.0)
     args = stage_inputs(tmp_path, bad, c2w[0])
-    raw_motion.run(*args, tmp_path / "on.npz", tmp_path / "on.bvh")
+    raw_motion.run(*args, tmp_path / "on.npz", tmp_path / "on.bvh", out_plot=tmp_path / "raw_world.png")
     raw_motion.run(*args, tmp_path / "off.npz", tmp_path / "off.bvh", {"lean_correction": False})
+    assert (tmp_path / "raw_world.png").read_bytes()[:4] == b"\x89PNG"
     on, off = load_motion(tmp_path / "on.npz"), load_motion(tmp_path / "off.npz")
     assert on.meta["lean"]["applied"] and abs(on.meta["lean"]["angle_deg"] + 10.0) < 2.0
     assert "lean" not in off.meta and np.allclose(off.joints, bad.joints, atol=1e-5)

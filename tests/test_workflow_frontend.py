@@ -42,7 +42,8 @@ def test_front_end_on_the_sample_and_a_video_without_a_person(tmp_path):
     assert not lay.motion_raw("empty_room").exists() and not lay.landmarks("empty_room").exists()
 
     v = "cmu_stand"  # ... and the sample went through
-    for name in ("motion_raw", "motion_raw_bvh", "hmr_overlay", "camera_json", "floor_plot", "camera_motion_plot",
+    for name in ("motion_raw", "motion_raw_bvh", "raw_world_plot", "hmr_overlay", "camera_json", "floor_plot",
+                 "camera_motion_plot",
                  "intrinsics_json", "segment_json", "background"):
         assert getattr(lay, name)(v).is_file(), name
     m = load_motion(lay.motion_raw(v))

@@ -8,7 +8,7 @@
 #   The default backend runs on the CPU (MediaPipe), so the rule asks for no GPU.
 # raw_motion: camera -> world (camera.json), the body's lean towards the camera turned back
 #   (`lean_correction`), its supporting toe slid along the camera ray onto the floor (`feet_on_floor`),
-#   on the 30 fps grid -> hmr/motion_raw.npz + .bvh.
+#   on the 30 fps grid -> hmr/motion_raw.npz + .bvh, hmr/raw_world.png (both corrections over time).
 
 
 rule hmr:
@@ -43,6 +43,7 @@ rule raw_motion:
     output:
         motion_raw=LAYOUT.pattern("motion_raw"),
         motion_raw_bvh=LAYOUT.pattern("motion_raw_bvh"),
+        plot=report(LAYOUT.pattern("raw_world_plot"), category="hmr", caption="../report/raw_world.rst"),
     params:
         cfg=stage_config("lean_correction", "feet_on_floor"),
     log:
@@ -55,4 +56,4 @@ rule raw_motion:
 
         with stage_log("raw_motion", log[0]) as logger:
             raw_motion.run(input.motion_cam, input.camera_json, input.video_json, output.motion_raw,
-                           output.motion_raw_bvh, params.cfg, log=logger)
+                           output.motion_raw_bvh, params.cfg, log=logger, out_plot=output.plot)
