@@ -135,7 +135,9 @@ class Config:
     keyframe_min_visibility: float = 0.5
     """A frame gives a key only when its joints' mean landmark visibility reaches this."""
     keyframe_max_reproj_factor: float = 3.0
-    """... and its reprojection error is at most this many times the clip's median."""
+    """... and its reprojection error is at most this many times the clip's median ..."""
+    keyframe_max_under_floor: float = 0.25
+    """... and no joint is deeper than this (m) under the floor (a body that deep is a failed fit)."""
     keyframe_prefilter_median: int = 5
     """Robust pre-filter of the key poses: running median over this many frames (1: off)."""
     keyframe_prefilter_sigma: float = 2.0

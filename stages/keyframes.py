@@ -3,8 +3,10 @@
 1. **Confidence per frame.** A frame can give a key when the pose estimate saw the person
    (``valid``), its joints were visible (mean BlazePose visibility of the 22 joints at least
    ``keyframe_min_visibility``) and the fitted skeleton reprojects well (error at most
-   ``keyframe_max_reproj_factor`` times the clip's median). The landmarks file is optional: without
-   it only ``valid`` counts.
+   ``keyframe_max_reproj_factor`` times the clip's median), and no joint is deeper than
+   ``keyframe_max_under_floor`` under the floor (a failed fit: the pre-filter fills the frames it
+   does not trust from their nearest trusted one, so one such frame at the edge of a gap would
+   become several). The landmarks file is optional: without it only ``valid`` and the floor count.
 2. **Selection** (:func:`scenemi.model.refine.select_keys`). Keys every ``keyframe_every`` frames (paper: 15), the first and the last
    confident frame always. A planned key on a frame that is not confident moves to the nearest
    confident frame within half an interval (not past its neighbours); where there is none, it is
@@ -39,10 +41,13 @@ log = logging.getLogger("stages.keyframes")
 
 
 def frame_confidence(motion: Motion, landmarks: dict | None, min_visibility: float,
-                     max_reproj_factor: float) -> tuple[np.ndarray, dict]:
+                     max_reproj_factor: float, max_under_floor: float = 0.25) -> tuple[np.ndarray, dict]:
     """(T,) bool: frames that may give a key, and how many each test removed."""
     ok = np.asarray(motion.valid, bool).copy()
-    why = {"not_valid": int((~ok).sum()), "low_visibility": 0, "high_reprojection_error": 0}
+    why = {"not_valid": int((~ok).sum()), "low_visibility": 0, "high_reprojection_error": 0, "under_floor": 0}
+    deep = motion.joints[..., 2].min(axis=1) < -float(max_under_floor)
+    why["under_floor"] = int((deep & ok).sum())
+    ok &= ~deep
     if landmarks is not None:
         T = len(motion)
         vis = landmarks.get("joints_visibility")
@@ -115,13 +120,16 @@ def run(motion_raw: str | os.PathLike, landmarks: str | os.PathLike | None, out_
     if len(raw) < 2:
         raise InputError(motion_raw, f"has {len(raw)} frame(s); key poses need at least two")
     confident, why = frame_confidence(raw, _read_landmarks(landmarks), float(cfg["keyframe_min_visibility"]),
-                                      float(cfg["keyframe_max_reproj_factor"]))
+                                      float(cfg["keyframe_max_reproj_factor"]), float(cfg["keyframe_max_under_floor"]))
     try:
         keys_motion, rec = key_poses(raw, every, confident, int(cfg["keyframe_prefilter_median"]),
                                      float(cfg["keyframe_prefilter_sigma"]))
     except InputError as e:
         raise InputError(motion_raw, f"{e.problem} (of {len(raw)}: {why})") from None
     keys, moved, dropped, noise = np.asarray(rec["key_frames"]), rec["moved"], rec["dropped"], rec["noise"]
+    if not confident.all():
+        log.info("%d of %d frames not confident (%s)", int((~confident).sum()), len(raw),
+                 ", ".join(f"{k.replace('_', ' ')}: {v}" for k, v in why.items() if v))
     for p, c in moved:
         log.info("planned key %d moved to frame %d (not confident)", p, c)
     if dropped:

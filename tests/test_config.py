@@ -21,6 +21,7 @@ def test_defaults_applied():
                    "objects_external_timeout_s": 600, "objects_support": True, "objects_walls": False,
                    "scene_sdf_step": 0.05,
                    "keyframe_every": 15, "keyframe_min_visibility": 0.5, "keyframe_max_reproj_factor": 3.0,
+                   "keyframe_max_under_floor": 0.25,
                    "keyframe_prefilter_median": 5, "keyframe_prefilter_sigma": 2.0, "refine_steps": 100,
                    "refine_guidance": 2.5, "refine_collision_guidance": 3.0, "refine_floor_contact": True, "refine_key_validation": False, "refine_follow_sigma": 3.0, "refine_t_star": 20, "refine_overlap": 60, "refine_use_scene": True,
                    "refine_checkpoint": None, "refine_device": None, "refine_seed": 0}

@@ -147,6 +147,25 @@ def test_keyframes_stage_moves_keys_off_unconfident_frames_and_writes_a_motion_f
     assert not (tmp_path / "kf2.npz").exists()
 
 
+def test_keyframes_stage_does_not_trust_a_body_deep_in_the_floor(tmp_path):
+    """A failed fit at the edge of a gap: the pre-filter would fill the gap from it and carry it
+    into the first key."""
+    from stages import keyframes
+
+    m = walk()
+    m.valid[:5] = False                          # the person not found yet
+    m.transl[5, 2] -= 0.6                        # then found 60 cm under the floor for a frame
+    save_motion(tmp_path / "raw.npz", m)
+    rec = keyframes.run(tmp_path / "raw.npz", None, tmp_path / "kf.npz", tmp_path / "kf.png", {"keyframe_every": 15})
+    assert rec["not_confident"]["under_floor"] == 1 and rec["key_frames"][0] == 6
+    kf = load_motion(tmp_path / "kf.npz")
+    assert kf.joints[6, :, 2].min() > -0.05 and 5 in kf.meta["not_confident_frames"]
+    # switched off, the same frame becomes the first key, 25+ cm under the floor after the pre-filter
+    rec = keyframes.run(tmp_path / "raw.npz", None, tmp_path / "kf2.npz", tmp_path / "kf2.png",
+                        {"keyframe_every": 15, "keyframe_max_under_floor": 10.0})
+    assert rec["key_frames"][0] == 5 and load_motion(tmp_path / "kf2.npz").joints[5, :, 2].min() < -0.25
+
+
 def _box_scene(path):
     trimesh.creation.box(extents=(0.6, 0.6, 0.8), transform=trimesh.transformations.translation_matrix(
         [3.0, 3.0, 0.4])).export(path)

@@ -13,6 +13,7 @@ rule keyframes:
         plot=report(LAYOUT.pattern("keyframes_plot"), category="keyframes", caption="../report/keyframes.rst"),
     params:
         cfg=stage_config("keyframe_every", "keyframe_min_visibility", "keyframe_max_reproj_factor",
+                         "keyframe_max_under_floor",
                          "keyframe_prefilter_median", "keyframe_prefilter_sigma"),
     log:
         log_path("keyframes"),

@@ -199,6 +199,11 @@ properties:
     exclusiveMinimum: 0
     default: 3.0
     description: A frame gives a key only when its reprojection error is at most this many times the clip's median.
+  keyframe_max_under_floor:
+    type: number
+    exclusiveMinimum: 0
+    default: 0.25
+    description: A frame gives a key only when no joint is deeper than this (m) under the floor (a body that deep is a failed fit).
   keyframe_prefilter_median:
     type: integer
     minimum: 1
