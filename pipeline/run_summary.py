@@ -42,7 +42,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("hmr", ("video_json", "intrinsics_json", "segment_json"), ("landmarks", "motion_cam", "hmr_overlay")),
     Stage("calibrate", ("video_json", "segment_json", "landmarks", "intrinsics_json"),
           ("camera_json", "floor_plot", "camera_motion_plot")),
-    Stage("raw_motion", ("motion_cam", "camera_json", "video_json"), ("motion_raw", "motion_raw_bvh")),
+    Stage("raw_motion", ("motion_cam", "camera_json", "video_json"), ("motion_raw", "motion_raw_bvh", "raw_world_plot")),
     Stage("detect", ("segment_json", "camera_json", "motion_raw"), ("detect_json",)),
     Stage("depth", ("detect_json", "camera_json", "motion_raw", "segment_json"), ("depth_npz", "depth_png")),
     Stage("objects", ("detect_json", "depth_npz", "camera_json", "motion_raw", "segment_json"), ("objects_json",)),
