@@ -90,9 +90,9 @@ class Config:
     None: BlazePose's own size (about 1.6 m for every adult). ``scenemi run
     --stature-from-furniture`` sets it per video from the catalogue furniture's fitted size."""
     lean_correction: bool = True
-    """Turn the raw body, about the camera's horizontal axis, by the angle that levels its two feet
-    (BlazePose leans it towards or away from the camera; :func:`stages.raw_motion.correct_lean`).
-    Skipped by itself where the camera sees the body from the front."""
+    """Turn the raw body, about the camera's horizontal axis, by the angle that puts its centre over
+    its feet where it stands (BlazePose leans it towards or away from the camera;
+    :func:`stages.raw_motion.correct_lean`)."""
     feet_on_floor: bool = True
     """Slide the raw body, per frame, along the camera ray through its supporting toe until that toe
     stands on the floor: the image fixes the ray, the floor the depth along it

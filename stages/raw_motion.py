@@ -12,18 +12,23 @@ are marked ``valid = False`` (their pose is a copy of the nearest observed one o
 stay finite): they are what in-betweening fills, never duplicated observations.
 
 Lean (``lean_correction``, on by default): BlazePose places the body well in the image but poorly
-in depth: on the eight rendered clips its up axis was turned 6-16 degrees about the camera's
-horizontal axis (median over frames; one clip about 0), always the same way. Seen from the side
-that is a sideways lean (the torso rolled 6-16 degrees, one foot 3-8 cm under the other: a limp
-that every later stage inherits); the truth's torso rolls 2 degrees at most. :func:`correct_lean`
-finds the one angle, about each frame's camera x axis through the pelvis, that brings the median
-roll of the torso (pelvis to neck, about the body's forward axis, over the frames where it is
-within ``LEAN_UPRIGHT_DEG`` of vertical) to zero, and turns the body by it; a constant vertical
-shift keeps the feet's mean stance height. Where the camera sees the body from the front (a turn
-about its axis then leans the body forwards, which people do, and rolls it less than
-``LEAN_MIN_SENSITIVITY`` degrees per degree) nothing is turned; likewise when no angle within
-``LEAN_MAX_DEG`` does it. ``meta["lean"]`` records the angle, the roll before and after and the
-feet's stance-height gap before and after.
+in depth: on the eight rendered clips its up axis was turned 6-26 degrees about the camera's
+horizontal axis (median over frames; one clip 3), always leaning it away from the camera, which
+looked down on it. On the studio clip, whose camera looks slightly up, the dancer's centre stood
+22 cm off the feet in that direction. Seen from the side that lean is a sideways roll (one foot
+up to 8 cm under the other: a limp that every later stage inherits); from the front it is a body
+tipped back. A turn about the camera's horizontal axis barely changes the image, so the image
+cannot tell it; gravity can. A person who stands keeps the centre of the body over the feet:
+in the truth of every clip the median offset is within 5 cm. :func:`correct_lean` finds the one
+angle, about each frame's camera x axis through the pelvis, that brings the median offset of
+the body's centre (the mean of its joints) from its feet (the mean of toes and ankles), along the
+camera's horizontal depth, to zero over the frames where the person stands (pelvis at least
+``LEAN_STANDING`` of the leg's length above the lower ankle), and turns the body by it; a
+constant vertical shift keeps the feet's mean stance height. It is skipped when fewer than
+``LEAN_MIN_FRAMES`` frames stand, when a turn hardly moves the balance (a body lying down), and
+when no angle within ``LEAN_MAX_DEG`` does it. ``meta["lean"]`` records the angle, the balance
+offset before and after, and as checks the torso's sideways roll and the feet's stance-height
+gap before and after.
 
 Feet on the floor (``feet_on_floor``, on by default): the image fixes the ray from the camera to
 each joint, not the depth along it, and BlazePose's depth wanders: on the rendered furnished rooms
@@ -54,21 +59,23 @@ from pipeline.formats import read_video_json
 from scenemi.errors import InputError
 from scenemi.core.motion import Motion, load_motion, save_motion
 from scenemi.core.retarget import export_bvh
-from scenemi.core.skeleton import FOOT_JOINTS, JOINT_INDEX
+from scenemi.core.skeleton import ANKLE_JOINTS, FOOT_JOINTS, JOINT_INDEX
 
 GRID_FPS = 30.0
-#: Lean correction: the torso's roll is measured on the frames where it is within this (degrees) of vertical
-LEAN_UPRIGHT_DEG = 45.0
+#: Lean correction: the balance is measured on the frames where the person stands: the pelvis at least
+#: this fraction of the leg's length above the lower ankle (sitting, the weight is on the seat) ...
+LEAN_STANDING = 0.75
 #: ... the angle is searched within +- this (degrees), on a grid of LEAN_STEP_DEG ...
 LEAN_MAX_DEG = 25.0
 LEAN_STEP_DEG = 0.25
-#: ... and applied only where it changes the roll by at least this much (degrees per degree: the
-#: camera within about 60 degrees of a side view) ...
-LEAN_MIN_SENSITIVITY = 0.5
-#: ... and brings the median roll within this (degrees) of zero ...
-LEAN_TOLERANCE_DEG = 1.0
-#: ... on at least this many upright frames; the feet's stance height is this quantile (%) of a toe's height
+#: ... and applied only where it moves the balance by at least this much (m per radian: a body
+#: lying down has little height to turn) ...
+LEAN_MIN_SENSITIVITY = 0.3
+#: ... and brings the median balance offset within this (m) of zero ...
+LEAN_TOLERANCE = 0.01
+#: ... on at least this many standing frames
 LEAN_MIN_FRAMES = 10
+#: The feet's stance height is this quantile (%) of a toe's height
 STANCE_QUANTILE = 10.0
 #: Feet on the floor: a supporting toe joint stands this high above the floor (m; the rendered truth's
 #: planted toes, on the shipped body's sole, are 3.4-3.5 cm up) ...
@@ -133,34 +140,48 @@ def stance_heights(motion: Motion, valid: np.ndarray) -> np.ndarray:
     return np.percentile(motion.joints[valid][:, list(FOOT_JOINTS), 2], STANCE_QUANTILE, axis=0)
 
 
+def balance_offsets(motion: Motion, depth: np.ndarray) -> np.ndarray:
+    """(T,) m: how far the body's centre (the mean of its 22 joints) is ahead of its feet (the mean
+    of the toes and ankles) along ``depth`` (T, 3, unit, horizontal)."""
+    J = motion.joints
+    return ((J.mean(axis=1) - J[:, list(FOOT_JOINTS) + list(ANKLE_JOINTS)].mean(axis=1)) * depth).sum(-1)
+
+
 def correct_lean(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
     """The world-frame ``motion`` turned about each frame's camera x axis (``cam2world`` (T, 4, 4))
-    through its pelvis by the one angle that makes its torso's median roll zero (see the module
-    doc), and a record of what was done (``applied`` False, with a ``reason``, when it was not)."""
+    through its pelvis by the one angle that puts its centre over its feet, in the median standing
+    frame, along the camera's horizontal depth (see the module doc), and a record of what was done
+    (``applied`` False, with a ``reason``, when it was not)."""
     v = np.asarray(motion.valid, bool)
     axes = cam2world[:, :3, 0] / np.linalg.norm(cam2world[:, :3, 0], axis=1, keepdims=True)
+    depth = np.cross([0.0, 0.0, 1.0], axes)                 # horizontal, across the camera's x axis
+    depth /= np.linalg.norm(depth, axis=1, keepdims=True).clip(1e-9, None)
     J = motion.joints
-    torso, hips = J[:, JOINT_INDEX["neck"]] - J[:, 0], J[:, JOINT_INDEX["l_hip"]] - J[:, JOINT_INDEX["r_hip"]]
-    upright = v & (torso[:, 2] > np.cos(np.radians(LEAN_UPRIGHT_DEG)) * np.linalg.norm(torso, axis=1))
-    rec: dict = {"applied": False, "angle_deg": 0.0, "upright_frames": int(upright.sum())}
-    if upright.sum() < LEAN_MIN_FRAMES:
-        return motion, {**rec, "reason": f"{int(upright.sum())} frames with an upright torso, fewer than {LEAN_MIN_FRAMES}"}
+    leg = np.linalg.norm(motion.skeleton.offsets[[JOINT_INDEX["l_knee"], JOINT_INDEX["l_ankle"]]], axis=1).sum()
+    standing = v & (J[:, 0, 2] - J[:, list(ANKLE_JOINTS), 2].min(axis=1) > LEAN_STANDING * leg)
+    rec: dict = {"applied": False, "angle_deg": 0.0, "standing_frames": int(standing.sum())}
+    if standing.sum() < LEAN_MIN_FRAMES:
+        return motion, {**rec, "reason": f"{int(standing.sum())} frames where the person stands, fewer than {LEAN_MIN_FRAMES}"}
+    # the centre minus the feet is one vector per frame, and it turns with the body about the pelvis
+    s = standing
+    u = J[s].mean(axis=1) - J[s][:, list(FOOT_JOINTS) + list(ANKLE_JOINTS)].mean(axis=1)
     grid = np.radians(np.arange(-LEAN_MAX_DEG, LEAN_MAX_DEG + 1e-9, LEAN_STEP_DEG))
-    a = axes[upright]
-    roll = np.median(torso_roll(_turned(torso[upright], a, grid), _turned(hips[upright], a, grid)), axis=1)
+    offset = np.median((_turned(u, axes[s], grid) * depth[s][None]).sum(-1), axis=1)      # (A,)
     zero = int(np.argmin(np.abs(grid)))
     h = int(round(5.0 / LEAN_STEP_DEG))
-    sensitivity = float((roll[zero + h] - roll[zero - h]) / np.degrees(grid[zero + h] - grid[zero - h]))
-    best = int(np.argmin(np.abs(roll)))
+    sensitivity = float((offset[zero + h] - offset[zero - h]) / (grid[zero + h] - grid[zero - h]))
+    best = int(np.argmin(np.abs(offset)))
+    torso, hips = J[:, JOINT_INDEX["neck"]] - J[:, 0], J[:, JOINT_INDEX["l_hip"]] - J[:, JOINT_INDEX["r_hip"]]
     gap0 = stance_heights(motion, v)
-    rec.update(torso_roll_before_deg=round(float(roll[zero]), 2), sensitivity_deg_per_deg=round(sensitivity, 3),
+    rec.update(balance_offset_before_m=round(float(offset[zero]), 4), sensitivity_m_per_rad=round(sensitivity, 3),
+               torso_roll_before_deg=round(float(np.median(torso_roll(torso[s], hips[s]))), 2),
                feet_gap_before_m=round(float(gap0[0] - gap0[1]), 4))
     if abs(sensitivity) < LEAN_MIN_SENSITIVITY:
-        return motion, {**rec, "reason": "the camera sees the body from the front: a turn about its axis would lean "
-                                         "it forwards, not straighten it"}
-    if abs(roll[best]) > LEAN_TOLERANCE_DEG:
-        return motion, {**rec, "reason": f"no turn within {LEAN_MAX_DEG:g} deg makes the torso upright "
-                                         f"(best roll {roll[best]:.1f} deg)"}
+        return motion, {**rec, "reason": f"a turn about the camera's axis hardly moves the balance "
+                                         f"({sensitivity:.2f} m/rad): the body is not upright enough to tell"}
+    if abs(offset[best]) > LEAN_TOLERANCE:
+        return motion, {**rec, "reason": f"no turn within {LEAN_MAX_DEG:g} deg puts the body over its feet "
+                                         f"(best {100 * abs(offset[best]):.1f} cm off)"}
     from scipy.spatial.transform import Rotation
 
     angle = float(grid[best])
@@ -170,7 +191,11 @@ def correct_lean(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
     gap1 = stance_heights(turned, v)
     transl = np.array(motion.transl, np.float64, copy=True)
     transl[:, 2] += gap0.mean() - gap1.mean()                 # the feet's mean stance height kept
-    rec.update(applied=True, angle_deg=round(float(np.degrees(angle)), 2), torso_roll_after_deg=round(float(roll[best]), 2),
+    J1 = turned.joints
+    rec.update(applied=True, angle_deg=round(float(np.degrees(angle)), 2),
+               balance_offset_after_m=round(float(offset[best]), 4),
+               torso_roll_after_deg=round(float(np.median(torso_roll(J1[s, JOINT_INDEX["neck"]] - J1[s, 0],
+                                                                     J1[s, JOINT_INDEX["l_hip"]] - J1[s, JOINT_INDEX["r_hip"]]))), 2),
                feet_gap_after_m=round(float(gap1[0] - gap1[1]), 4), shift_z_m=round(float(gap0.mean() - gap1.mean()), 4))
     return Motion(L, transl, motion.skeleton, motion.fps, motion.valid, {**motion.meta, "lean": rec}), rec
 
@@ -301,10 +326,10 @@ def run(motion_cam: str | Path, camera_json: str | Path, video_json: str | Path,
         world, lean = correct_lean(world, cam2world)
         world.meta["lean"] = lean
         if lean["applied"]:
-            log.info("lean: turned the body %.1f deg about the camera's horizontal axis: the torso's roll %.1f -> %.1f "
-                     "deg, the feet's stance heights %.1f -> %.1f cm apart", lean["angle_deg"],
-                     lean["torso_roll_before_deg"], lean["torso_roll_after_deg"],
-                     100 * abs(lean["feet_gap_before_m"]), 100 * abs(lean["feet_gap_after_m"]))
+            log.info("lean: turned the body %.1f deg about the camera's horizontal axis: its centre %.1f -> %.1f cm "
+                     "off its feet, the torso's roll %.1f -> %.1f deg", lean["angle_deg"],
+                     100 * lean["balance_offset_before_m"], 100 * lean["balance_offset_after_m"],
+                     lean["torso_roll_before_deg"], lean["torso_roll_after_deg"])
         else:
             log.info("lean: left as it is (%s)", lean["reason"])
     leaned = world

@@ -113,16 +113,20 @@ def spine_error_deg(a, b):
     return float(np.degrees(np.arccos(np.clip(cos, -1, 1))).mean())
 
 
-def test_lean_seen_from_the_side_is_straightened(walk):
+@pytest.mark.parametrize("view", ["side", "front"])
+def test_lean_towards_the_camera_is_turned_back(walk, view):
     travel = walk.transl[-1, :2] - walk.transl[0, :2]
-    c2w = camera_along(travel, len(walk))            # the camera sees the walker from the side
-    bad = leaned(walk, c2w[:, :3, 0], 12.0)          # BlazePose's lean: a sideways roll from there
+    x = travel if view == "side" else np.array([-travel[1], travel[0]])
+    c2w = camera_along(x, len(walk))                 # seen from the side or from the front
+    bad = leaned(walk, c2w[:, :3, 0], 12.0)          # BlazePose's lean towards the camera
     assert spine_error_deg(bad, walk) > 10
     fixed, rec = raw_motion.correct_lean(bad, c2w)
     assert rec["applied"] and abs(rec["angle_deg"] + 12.0) < 2.0
-    assert abs(rec["torso_roll_before_deg"]) > 10 and abs(rec["torso_roll_after_deg"]) <= raw_motion.LEAN_TOLERANCE_DEG
-    assert abs(rec["sensitivity_deg_per_deg"]) > 0.9
-    assert spine_error_deg(fixed, walk) < 2.0 and abs(stance_gap(fixed)) < 0.01   # upright, feet level
+    assert abs(rec["balance_offset_before_m"]) > 0.1 and abs(rec["balance_offset_after_m"]) <= raw_motion.LEAN_TOLERANCE
+    assert abs(rec["sensitivity_m_per_rad"]) > 0.5 and rec["standing_frames"] == len(walk)
+    assert spine_error_deg(fixed, walk) < 2.0                      # upright again
+    if view == "side":                                             # the sideways roll is gone too
+        assert abs(rec["torso_roll_before_deg"]) > 10 and abs(rec["torso_roll_after_deg"]) < 3
     toes = lambda m: raw_motion.stance_heights(m, m.valid).mean()  # noqa: E731
     assert abs(toes(fixed) - toes(bad)) < 1e-6                     # and still on the same floor
     assert np.allclose(fixed.joints[:, 0], bad.joints[:, 0] + [0, 0, rec["shift_z_m"]], atol=1e-4)  # the pelvis stays
@@ -133,14 +137,14 @@ def test_lean_seen_from_the_side_is_straightened(walk):
 
 def test_lean_is_left_alone_where_it_cannot_be_told(walk):
     travel = walk.transl[-1, :2] - walk.transl[0, :2]
-    front = camera_along([-travel[1], travel[0]], len(walk))     # seen from the front
-    bad = leaned(walk, front[:, :3, 0], 12.0)                    # ... the lean is a forward one
-    out, rec = raw_motion.correct_lean(bad, front)
-    assert not rec["applied"] and "from the front" in rec["reason"] and out is bad
-    # a lean beyond the searched range is not guessed at
     side = camera_along(travel, len(walk))
+    # a lean beyond the searched range is not guessed at
     out, rec = raw_motion.correct_lean(leaned(walk, side[:, :3, 0], 40.0), side)
-    assert not rec["applied"] and "upright" in rec["reason"]
+    assert not rec["applied"] and "over its feet" in rec["reason"]
+    # nobody standing (lying down): no balance over the feet to read
+    lying = leaned(walk, side[:, :3, 0], 90.0)
+    out, rec = raw_motion.correct_lean(lying, side)
+    assert not rec["applied"] and "stands" in rec["reason"] and out is lying
     # too few frames
     assert not raw_motion.correct_lean(walk.slice(0, 5), side[:5])[1]["applied"]
 

@@ -125,9 +125,8 @@ properties:
     type: boolean
     default: true
     description: >-
-      Turn the raw body, about the camera's horizontal axis, by the angle that levels its two feet
-      (BlazePose leans it towards or away from the camera). Skipped by itself where the camera sees
-      the body from the front.
+      Turn the raw body, about the camera's horizontal axis, by the angle that puts its centre over
+      its feet where it stands (BlazePose leans it towards or away from the camera).
   feet_on_floor:
     type: boolean
     default: true
