@@ -48,7 +48,7 @@ from scenemi.core.motion import load_motion  # noqa: E402
 from scenemi.core.skeleton import FOOT_JOINTS, JOINT_INDEX  # noqa: E402
 from stages import raw_motion as rm  # noqa: E402
 
-NECK, LHIP, RHIP = JOINT_INDEX["neck"], JOINT_INDEX["l_hip"], JOINT_INDEX["r_hip"]
+NECK = JOINT_INDEX["neck"]
 
 
 def _angle_about(u: np.ndarray, w: np.ndarray, axes: np.ndarray) -> np.ndarray:
@@ -131,7 +131,7 @@ def evaluate_clip(clip: str, results: Path, truth: Path) -> dict:
         gap = rm.stance_heights(g, v)
         w = M.compute_world_metrics(g.joints, G, g.fps, valid=v)
         row[name] = {
-            "roll_deg": float(np.median(rm.torso_roll(J[:, NECK] - J[:, 0], J[:, LHIP] - J[:, RHIP]))),
+            "roll_deg": float(np.median(rm.torso_roll(J))),
             "lean_error_deg": float(np.median(np.abs(_angle_about(J[:, NECK] - J[:, 0], Gv[:, NECK] - Gv[:, 0], axes)))),
             "pose_m": float(np.linalg.norm((J - J[:, :1]) - (Gv - Gv[:, :1]), axis=-1).mean()),
             "w_mpjpe100_m": w["w_mpjpe100"], "wa_mpjpe100_m": w["wa_mpjpe100"], "rte_pct": w["rte"],
@@ -139,7 +139,7 @@ def evaluate_clip(clip: str, results: Path, truth: Path) -> dict:
             "toe_p90_m": float(np.percentile(J[:, list(FOOT_JOINTS), 2].min(axis=1), 90)),
         }
         if name == "plain":
-            row["truth_roll_deg"] = float(np.median(rm.torso_roll(Gv[:, NECK] - Gv[:, 0], Gv[:, LHIP] - Gv[:, RHIP])))
+            row["truth_roll_deg"] = float(np.median(rm.torso_roll(Gv)))
     return row
 
 

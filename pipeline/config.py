@@ -161,7 +161,8 @@ class Config:
     """Follow the raw motion between the keys: its course below a Gaussian of this many frames
     (about 1.5 Hz at 30 fps) replaces the in-between's, whose faster part (no jitter, planted feet)
     stays (scenemi.model.refine.follow_evidence; 0: off, the paper's keys-only sampler). On the 8
-    rendered clips: world-frame error no worse than the raw's on 8 of 8 (5 of 8 off; docs/end-to-end.md)."""
+    rendered clips, before the raw_motion stage's corrections: world-frame error no worse than the raw's
+    on 8 of 8 (5 of 8 off; docs/end-to-end.md)."""
     refine_t_star: int | None = 20
     """Noise-aware sampling: keys are imputed only while t > T* (paper: 20); null: the model's."""
     refine_overlap: int = 60

@@ -41,7 +41,7 @@ log = logging.getLogger("stages.keyframes")
 
 
 def frame_confidence(motion: Motion, landmarks: dict | None, min_visibility: float,
-                     max_reproj_factor: float, max_under_floor: float = 0.25) -> tuple[np.ndarray, dict]:
+                     max_reproj_factor: float, max_under_floor: float) -> tuple[np.ndarray, dict]:
     """(T,) bool: frames that may give a key, and how many each test removed."""
     ok = np.asarray(motion.valid, bool).copy()
     why = {"not_valid": int((~ok).sum()), "low_visibility": 0, "high_reprojection_error": 0, "under_floor": 0}

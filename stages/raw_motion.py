@@ -126,10 +126,13 @@ def _turned(x: np.ndarray, axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
     return x[None] * c + np.cross(axes, x)[None] * s + along[None] * (1.0 - c)
 
 
-def torso_roll(torso: np.ndarray, hips: np.ndarray) -> np.ndarray:
-    """(...,) degrees: the sideways lean of ``torso`` (pelvis to neck) about the body's forward
-    axis, the horizontal normal of ``hips`` (right hip to left hip); positive towards the left."""
-    lateral = np.array(hips, np.float64, copy=True)
+def torso_roll(joints: np.ndarray) -> np.ndarray:
+    """(...,) degrees: the sideways lean of the torso (pelvis to neck) of ``joints`` (..., 22, 3)
+    about the body's forward axis, the horizontal normal of right hip to left hip; positive
+    towards the left."""
+    joints = np.asarray(joints, np.float64)
+    torso = joints[..., JOINT_INDEX["neck"], :] - joints[..., 0, :]
+    lateral = joints[..., JOINT_INDEX["l_hip"], :] - joints[..., JOINT_INDEX["r_hip"], :]
     lateral[..., 2] = 0.0
     lateral /= np.linalg.norm(lateral, axis=-1, keepdims=True).clip(1e-9, None)
     return np.degrees(np.arctan2((torso * lateral).sum(-1), torso[..., 2]))
@@ -138,13 +141,6 @@ def torso_roll(torso: np.ndarray, hips: np.ndarray) -> np.ndarray:
 def stance_heights(motion: Motion, valid: np.ndarray) -> np.ndarray:
     """(2,) left and right toe's stance height: the ``STANCE_QUANTILE`` quantile of its height (m)."""
     return np.percentile(motion.joints[valid][:, list(FOOT_JOINTS), 2], STANCE_QUANTILE, axis=0)
-
-
-def balance_offsets(motion: Motion, depth: np.ndarray) -> np.ndarray:
-    """(T,) m: how far the body's centre (the mean of its 22 joints) is ahead of its feet (the mean
-    of the toes and ankles) along ``depth`` (T, 3, unit, horizontal)."""
-    J = motion.joints
-    return ((J.mean(axis=1) - J[:, list(FOOT_JOINTS) + list(ANKLE_JOINTS)].mean(axis=1)) * depth).sum(-1)
 
 
 def correct_lean(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
@@ -162,7 +158,8 @@ def correct_lean(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
     rec: dict = {"applied": False, "angle_deg": 0.0, "standing_frames": int(standing.sum())}
     if standing.sum() < LEAN_MIN_FRAMES:
         return motion, {**rec, "reason": f"{int(standing.sum())} frames where the person stands, fewer than {LEAN_MIN_FRAMES}"}
-    # the centre minus the feet is one vector per frame, and it turns with the body about the pelvis
+    # the centre (the mean of the 22 joints) minus the feet (toes and ankles): one vector per frame,
+    # and it turns with the body about the pelvis
     s = standing
     u = J[s].mean(axis=1) - J[s][:, list(FOOT_JOINTS) + list(ANKLE_JOINTS)].mean(axis=1)
     grid = np.radians(np.arange(-LEAN_MAX_DEG, LEAN_MAX_DEG + 1e-9, LEAN_STEP_DEG))
@@ -171,10 +168,9 @@ def correct_lean(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
     h = int(round(5.0 / LEAN_STEP_DEG))
     sensitivity = float((offset[zero + h] - offset[zero - h]) / (grid[zero + h] - grid[zero - h]))
     best = int(np.argmin(np.abs(offset)))
-    torso, hips = J[:, JOINT_INDEX["neck"]] - J[:, 0], J[:, JOINT_INDEX["l_hip"]] - J[:, JOINT_INDEX["r_hip"]]
     gap0 = stance_heights(motion, v)
     rec.update(balance_offset_before_m=round(float(offset[zero]), 4), sensitivity_m_per_rad=round(sensitivity, 3),
-               torso_roll_before_deg=round(float(np.median(torso_roll(torso[s], hips[s]))), 2),
+               torso_roll_before_deg=round(float(np.median(torso_roll(J[s]))), 2),
                feet_gap_before_m=round(float(gap0[0] - gap0[1]), 4))
     if abs(sensitivity) < LEAN_MIN_SENSITIVITY:
         return motion, {**rec, "reason": f"a turn about the camera's axis hardly moves the balance "
@@ -191,11 +187,9 @@ def correct_lean(motion: Motion, cam2world: np.ndarray) -> tuple[Motion, dict]:
     gap1 = stance_heights(turned, v)
     transl = np.array(motion.transl, np.float64, copy=True)
     transl[:, 2] += gap0.mean() - gap1.mean()                 # the feet's mean stance height kept
-    J1 = turned.joints
     rec.update(applied=True, angle_deg=round(float(np.degrees(angle)), 2),
                balance_offset_after_m=round(float(offset[best]), 4),
-               torso_roll_after_deg=round(float(np.median(torso_roll(J1[s, JOINT_INDEX["neck"]] - J1[s, 0],
-                                                                     J1[s, JOINT_INDEX["l_hip"]] - J1[s, JOINT_INDEX["r_hip"]]))), 2),
+               torso_roll_after_deg=round(float(np.median(torso_roll(turned.joints[s]))), 2),
                feet_gap_after_m=round(float(gap1[0] - gap1[1]), 4), shift_z_m=round(float(gap0.mean() - gap1.mean()), 4))
     return Motion(L, transl, motion.skeleton, motion.fps, motion.valid, {**motion.meta, "lean": rec}), rec
 
@@ -246,9 +240,7 @@ def plot(path, camera: Motion, leaned: Motion, world: Motion, fps: float, lean: 
     v = np.asarray(camera.valid, bool)
 
     def roll(m):
-        J = m.joints
-        return np.where(v, torso_roll(J[:, JOINT_INDEX["neck"]] - J[:, 0],
-                                      J[:, JOINT_INDEX["l_hip"]] - J[:, JOINT_INDEX["r_hip"]]), np.nan)
+        return np.where(v, torso_roll(m.joints), np.nan)
 
     def toe(m):
         return np.where(v, m.joints[:, list(FOOT_JOINTS), 2].min(axis=1), np.nan)

@@ -35,7 +35,8 @@ DEFAULT_MEDIAN = 5
 DEFAULT_SIGMA = 2.0
 #: :func:`follow_evidence`'s Gaussian (frames): the captured motion's part below about 1.5 Hz at
 #: 30 fps (gain 0.82 at 1 Hz, 0.007 at 5 Hz) replaces the in-between's. Measured on the 8 rendered
-#: clips (docs/end-to-end.md): world-frame error no worse than the raw's on 8 of 8 (5 of 8 without).
+#: clips (docs/end-to-end.md), before the raw motion's lean and depth corrections: world-frame error
+#: no worse than the raw's on 8 of 8 (5 of 8 without).
 DEFAULT_FOLLOW_SIGMA = 3.0
 #: a rotation difference at least this large (radians, 150 deg) is not followed (:func:`follow_evidence`)
 HALF_TURN_LIMIT = np.deg2rad(150.0)
